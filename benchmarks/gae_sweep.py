@@ -2,10 +2,10 @@
 
 Every cell of the grid trains ``pgcourse.algos.a2c`` with its default settings except ``gamma``
 and ``lam``, for a fixed budget of environment steps, on seeds 0, 1, ...; the deterministic policy
-is evaluated on 20 episodes every K iterations. One row per run is written to
+is evaluated on 20 fresh episodes every K environment steps. One row per run is written to
 ``book/data/gae_sweep.csv``:
 
-    gamma, lam, seed, total_steps, eval_every,
+    gamma, lam, seed, total_steps, eval_every_steps,
     final_return   mean evaluation return over the last fifth of the budget (the heat map)
     best_return    best evaluation return
     train_return   mean return of the training episodes that finished in the last fifth
@@ -31,17 +31,17 @@ from pgcourse.progress import progress
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "gae_sweep.csv"
 GAMMAS = (0.9, 0.95, 0.98, 0.99, 0.995, 1.0)
 LAMS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0)
-EVAL_EVERY = 8
+EVAL_EVERY_STEPS = 1024  # 8 iterations of the default 8 x 16 steps
 
 
 def run(gamma, lam, seed, total_steps):
     """Train one cell of the grid on one seed; return its row of the table."""
-    config = a2c.Config(gamma=gamma, lam=lam, total_steps=total_steps, eval_every=EVAL_EVERY)
+    config = a2c.Config(gamma=gamma, lam=lam, total_steps=total_steps, eval_every_steps=EVAL_EVERY_STEPS)
     _, history = a2c.train("CartPole-v1", config, seed=seed)
     late = history[history["step"] >= 0.8 * total_steps]
     return {
         "gamma": gamma, "lam": lam, "seed": seed, "total_steps": total_steps,
-        "eval_every": EVAL_EVERY,
+        "eval_every_steps": EVAL_EVERY_STEPS,
         "final_return": late["eval_return"].mean(),
         "best_return": history["eval_return"].max(),
         "train_return": late["mean_return"].mean(),

@@ -48,7 +48,8 @@ the parameters they settle on and a pandas DataFrame, one row per iteration, wit
 ``iteration``, ``evaluations`` (evaluations of f so far), ``step``
 (environment steps so far; equal to ``evaluations`` for objectives that do not count steps),
 ``mean_objective`` (mean value of this iteration's evaluations), ``best_objective`` (best value
-evaluated so far), ``wall_time`` and, when ``eval_fn`` is given, ``eval_objective`` =
+evaluated so far), ``wall_time`` (seconds, evaluations by ``eval_fn`` excluded) and, when
+``eval_fn`` is given, ``eval_objective`` =
 ``eval_fn(current theta)`` (computed on the side: not counted in ``evaluations`` or ``step``;
 repeated, not recomputed, while theta does not change).
 The loops stop after ``n_iterations`` iterations, or earlier once ``target`` is reached or
@@ -60,12 +61,10 @@ into such an objective, evaluating a whole population in one numpy-vectorised en
 :func:`train_cartpole` trains that policy with each search method, with the settings of the book.
 """
 
-import time
-
 import gymnasium as gym
 import numpy as np
-import pandas as pd
 
+from pgcourse.history import History
 from pgcourse.progress import progress as _progress
 
 __all__ = [
@@ -106,16 +105,26 @@ def evaluate(f, thetas, seeds=None):
 
 
 class _History:
-    """Collects one row per iteration; knows how many evaluations and env steps were spent."""
+    """The shared :class:`pgcourse.history.History` with the columns of a black-box search: counts
+    the evaluations of f and the environment steps they used, and the best value so far."""
 
-    def __init__(self, f, eval_fn):
+    def __init__(self, f, eval_fn, max_steps):
         self.f, self.eval_fn = f, eval_fn
         self.steps_at_start = getattr(f, "steps", None)
         self.evaluations = 0
         self.best = -np.inf
-        self.rows = []
         self.last_eval = None
-        self.start = time.perf_counter()
+        # Every iteration spends at least one step, so eval_every_steps=1 evaluates after each.
+        self.table = History(max_steps, evaluate=self._evaluate if eval_fn else None, eval_every_steps=1,
+                            eval_column="eval_objective", progress_bar=False)
+        self.table.start()
+
+    def _evaluate(self, current, k):
+        current = np.array(current, dtype=np.float64)
+        # The same parameters as last time (e.g. no move was accepted) need no new evaluation.
+        if self.last_eval is None or not np.array_equal(current, self.last_eval[0]):
+            self.last_eval = (current, float(self.eval_fn(current)))
+        return self.last_eval[1]
 
     def log(self, iteration, values, current):
         values = np.asarray(values, dtype=np.float64)
@@ -131,23 +140,15 @@ class _History:
             "step": step,
             "mean_objective": float(values.mean()),
             "best_objective": self.best,
-            "wall_time": time.perf_counter() - self.start,
         }
-        if self.eval_fn is not None:
-            current = np.array(current, dtype=np.float64)
-            # The same parameters as last time (e.g. no move was accepted) need no new evaluation.
-            if self.last_eval is None or not np.array_equal(current, self.last_eval[0]):
-                self.last_eval = (current, float(self.eval_fn(current)))
-            row["eval_objective"] = self.last_eval[1]
-        self.rows.append(row)
-        return row
+        return self.table.log(row, learner=current)
 
-    def spent(self, max_steps):
+    def done(self):
         """True once ``max_steps`` steps (see ``step`` in the history) have been used."""
-        return max_steps is not None and self.rows[-1]["step"] >= max_steps
+        return self.table.done()
 
     def frame(self):
-        return pd.DataFrame(self.rows)
+        return self.table.table()
 
 
 # --- random search and hill climbing ------------------------------------------------------------
@@ -170,7 +171,7 @@ def random_search(f, dim, n_samples=1000, low=-1.0, high=1.0, batch_size=50, tar
     Returns ``(best theta, history)``.
     """
     rng = np.random.default_rng(seed)
-    history = _History(f, eval_fn)
+    history = _History(f, eval_fn, max_steps)
     best_theta, best_value = None, -np.inf
     n_batches = -(-n_samples // batch_size)
     for k in _progress(range(n_batches), desc="random search", enabled=progress):
@@ -181,7 +182,7 @@ def random_search(f, dim, n_samples=1000, low=-1.0, high=1.0, batch_size=50, tar
         if values[i] > best_value:
             best_theta, best_value = thetas[i].copy(), float(values[i])
         history.log(k, values, best_theta)
-        if (target is not None and best_value >= target) or history.spent(max_steps):
+        if (target is not None and best_value >= target) or history.done():
             break
     return best_theta, history.frame()
 
@@ -205,7 +206,7 @@ def hill_climbing(f, theta0, sigma=0.1, n_iterations=100, n_neighbors=1, reevalu
     Returns ``(incumbent theta, history)``.
     """
     rng = np.random.default_rng(seed)
-    history = _History(f, eval_fn)
+    history = _History(f, eval_fn, max_steps)
     theta = np.array(theta0, dtype=np.float64)
     value = float(evaluate(f, theta[None])[0])
     history.log(0, [value], theta)
@@ -220,7 +221,7 @@ def hill_climbing(f, theta0, sigma=0.1, n_iterations=100, n_neighbors=1, reevalu
         if values_nb[j] >= value:
             theta, value = neighbors[j].copy(), float(values_nb[j])
         history.log(k, values, theta)
-        if (target is not None and value >= target) or history.spent(max_steps):
+        if (target is not None and value >= target) or history.done():
             break
     return theta, history.frame()
 
@@ -312,14 +313,14 @@ def cem(f, mu0, sigma0=1.0, n_samples=50, elite_frac=0.2, n_iterations=50, extra
     Returns ``(mu, history)``; the history also records ``sigma_mean`` (mean of sigma).
     """
     rng = np.random.default_rng(seed)
-    history = _History(f, eval_fn)
+    history = _History(f, eval_fn, max_steps)
     mu = np.array(mu0, dtype=np.float64)
     sigma = np.broadcast_to(np.asarray(sigma0, dtype=np.float64), mu.shape).copy()
     for k in _progress(range(n_iterations), desc="CEM", enabled=progress):
         z_k = extra_noise(k) if callable(extra_noise) else extra_noise
         mu, sigma, _, values = cem_step(f, mu, sigma, n_samples, elite_frac, z_k, seed=rng)
         history.log(k, values, mu)["sigma_mean"] = float(sigma.mean())
-        if (target is not None and values.mean() >= target) or history.spent(max_steps):
+        if (target is not None and values.mean() >= target) or history.done():
             break
     return mu, history.frame()
 
@@ -392,14 +393,14 @@ def evolution_strategies(f, theta0, sigma=0.1, alpha=0.05, n_samples=50, n_itera
     Returns ``(theta, history)``; the history also records ``grad_norm``.
     """
     rng = np.random.default_rng(seed)
-    history = _History(f, eval_fn)
+    history = _History(f, eval_fn, max_steps)
     theta = np.array(theta0, dtype=np.float64)
     for k in _progress(range(n_iterations), desc="ES", enabled=progress):
         g, values = es_gradient(f, theta, sigma, n_samples, antithetic, common_random_numbers,
                                 normalize, seed=rng, return_values=True)
         theta = theta + alpha * g
         history.log(k, values, theta)["grad_norm"] = float(np.linalg.norm(g))
-        if (target is not None and values.mean() >= target) or history.spent(max_steps):
+        if (target is not None and values.mean() >= target) or history.done():
             break
     return theta, history.frame()
 

@@ -27,8 +27,9 @@ from torch import nn
 from torch.distributions import Bernoulli, Categorical, Independent, Normal
 
 # Argument validation in torch.distributions costs more than the small networks of this course
-# in a rollout loop; the distributions built here get valid parameters by construction.
-torch.distributions.Distribution.set_default_validate_args(False)
+# in a rollout loop. The distributions built here get valid parameters by construction, so each
+# of them switches it off for itself (validate_args=False), and nothing else is affected.
+_NO_CHECKS = {"validate_args": False}
 
 
 def mlp(sizes, activation=nn.Tanh, output_activation=None):
@@ -56,7 +57,7 @@ class BernoulliLogistic(nn.Module):
         self.theta = nn.Parameter(torch.zeros(n_features))
 
     def forward(self, obs):
-        return Bernoulli(logits=_as_tensor(obs) @ self.theta)
+        return Bernoulli(logits=_as_tensor(obs) @ self.theta, **_NO_CHECKS)
 
 
 class LinearSoftmax(nn.Module):
@@ -71,7 +72,7 @@ class LinearSoftmax(nn.Module):
         self.theta = nn.Parameter(torch.zeros(n_features))
 
     def forward(self, features):
-        return Categorical(logits=_as_tensor(features) @ self.theta)
+        return Categorical(logits=_as_tensor(features) @ self.theta, **_NO_CHECKS)
 
 
 class LinearGaussian(nn.Module):
@@ -85,7 +86,7 @@ class LinearGaussian(nn.Module):
 
     def forward(self, obs):
         mu = self.mean(_as_tensor(obs))
-        return Independent(Normal(mu, self.std * torch.ones_like(mu)), 1)
+        return Independent(Normal(mu, self.std * torch.ones_like(mu), **_NO_CHECKS), 1, **_NO_CHECKS)
 
 
 class CategoricalMLP(nn.Module):
@@ -100,7 +101,7 @@ class CategoricalMLP(nn.Module):
         nn.init.zeros_(last.bias)
 
     def forward(self, obs):
-        return Categorical(logits=self.logits(_as_tensor(obs)))
+        return Categorical(logits=self.logits(_as_tensor(obs)), **_NO_CHECKS)
 
     def act(self, obs):
         """Sample a ~ pi(.|s) and return (a, log pi(a|s)), as ``forward(obs)`` would, but faster.
@@ -135,7 +136,7 @@ class GaussianMLP(nn.Module):
 
     def forward(self, obs):
         mu = self.mean(_as_tensor(obs))
-        return Independent(Normal(mu, self.log_std.exp().expand_as(mu)), 1)
+        return Independent(Normal(mu, self.log_std.exp().expand_as(mu), **_NO_CHECKS), 1, **_NO_CHECKS)
 
     def act(self, obs):
         """Sample a ~ pi(.|s) and return (a, log pi(a|s)) without building a distribution object.

@@ -143,7 +143,8 @@ class Collector:
         finished = (self._return[ended].tolist(), self._length[ended].tolist())
         self._return[ended] = 0.0
         self._length[ended] = 0
-        step = (obs, actions, rewards, terminated, truncated, log_probs, next_obs)
+        step = dict(obs=obs, actions=actions, rewards=rewards, terminated=terminated,
+                    truncated=truncated, log_probs=log_probs, next_obs=next_obs)
         return step, real, ended, finished
 
     def _run(self, policy, enough):
@@ -161,7 +162,7 @@ class Collector:
             finished_returns += rets
             finished_lengths += lens
         self.total_steps += int(real_count.sum())
-        stacked = [np.stack(arrays) for arrays in zip(*steps)]
+        stacked = {name: np.stack([step[name] for step in steps]) for name in steps[0]}
         return stacked, np.stack(reals), (finished_returns, finished_lengths)
 
     def segment(self, policy, n_steps, value_fn=None):
@@ -175,8 +176,8 @@ class Collector:
         # Column i of the segment is the first n_steps real transitions of sub-env i.
         rows = np.stack([np.flatnonzero(real[:, i])[:n_steps] for i in range(self.num_envs)], axis=1)
         cols = np.arange(self.num_envs)
-        fields = [array[rows, cols] for array in stacked]
-        batch = Batch(*fields, episode_returns=rets, episode_lengths=lens)
+        fields = {name: array[rows, cols] for name, array in stacked.items()}
+        batch = Batch(**fields, episode_returns=rets, episode_lengths=lens)
         return _add_values(batch, value_fn)
 
     def episodes(self, policy, n_episodes, value_fn=None):
@@ -198,13 +199,14 @@ class Collector:
         per_env = []
         for i in range(self.num_envs):
             rows = np.flatnonzero(real[:, i])
-            ends = stacked[3][rows, i] | stacked[4][rows, i]
+            ends = stacked["terminated"][rows, i] | stacked["truncated"][rows, i]
             bounds = np.flatnonzero(ends)[:quota] + 1
             per_env.append(np.split(rows[: bounds[-1]], bounds[:-1]))
         order = [(k, i) for k in range(quota) for i in range(self.num_envs)][:n_episodes]
         pieces = [(per_env[i][k], i) for k, i in order]
-        fields = [np.concatenate([array[rows, i] for rows, i in pieces]) for array in stacked]
-        batch = Batch(*fields)
+        fields = {name: np.concatenate([array[rows, i] for rows, i in pieces])
+                  for name, array in stacked.items()}
+        batch = Batch(**fields)
         batch.episode_lengths = [len(rows) for rows, _ in pieces]
         ends = np.cumsum(batch.episode_lengths)
         batch.episode_returns = np.add.reduceat(batch.rewards, np.r_[0, ends[:-1]]).tolist()

@@ -47,9 +47,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import pandas as pd
 import gymnasium as gym
 
+from pgcourse.history import History
 from pgcourse.returns import reward_to_go
 
 
@@ -263,9 +263,10 @@ def chain_reinforce(env, total_steps, lr=0.5, gamma=0.99, seed=0, stop_when_solv
     the rewards *the environment returns* (shaped ones if it is wrapped). Whether an episode
     succeeded is read from ``info["position"]``, so shaping cannot fake it.
 
-    Returns ``(theta, history)``: ``history`` has one row per finished episode with ``step``
-    (environment steps so far), ``length``, ``success`` (the episode reached n) and
-    ``greedy_optimal`` (after the update, the greedy policy walks from 0 straight to n). With
+    Returns ``(theta, history)``: ``history`` (a :class:`pgcourse.history.History` table) has one
+    row per finished episode with ``iteration``, ``step`` (environment steps so far), ``length``,
+    ``success`` (the episode reached n), ``greedy_optimal`` (after the update, the greedy policy
+    walks from 0 straight to n) and ``wall_time``. With
     ``stop_when_solved=True`` training stops early, once some episode has succeeded and the
     greedy policy is optimal (what :func:`steps_until` needs), instead of using all
     ``total_steps``.
@@ -275,8 +276,8 @@ def chain_reinforce(env, total_steps, lr=0.5, gamma=0.99, seed=0, stop_when_solv
     rng = np.random.default_rng(seed)
     theta = np.zeros((chain.n_states, 2))
     obs, info = env.reset(seed=seed)
-    rows, step, solved_once = [], 0, False
-    while step < total_steps:
+    history, step, solved_once = History(total_steps, progress_bar=False), 0, False
+    while not history.done():
         states, actions, rewards = [], [], []
         done = False
         while not done:
@@ -299,13 +300,12 @@ def chain_reinforce(env, total_steps, lr=0.5, gamma=0.99, seed=0, stop_when_solv
             grad[s, 0] -= G_t * score
         theta += lr * grad
         optimal = greedy_reaches_goal(theta, m, n)
-        rows.append((step, len(rewards), success, optimal))
+        history.log({"step": step, "length": len(rewards), "success": success, "greedy_optimal": optimal})
         solved_once = solved_once or success
         if stop_when_solved and solved_once and optimal:
             break
         obs, info = env.reset()
-    history = pd.DataFrame(rows, columns=["step", "length", "success", "greedy_optimal"])
-    return theta, history
+    return theta, history.table()
 
 
 def steps_until(history, column):

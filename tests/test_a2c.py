@@ -7,6 +7,7 @@ import torch
 
 from pgcourse import algos, returns
 from pgcourse.algos import a2c
+from pgcourse.algos import run as run_module
 from pgcourse.policies import GaussianMLP
 
 
@@ -47,12 +48,12 @@ def record_a2c_inputs(monkeypatch, env_id, n_iterations=3):
     together with the critic's value of the final observation at that moment."""
     critics = []
 
-    class RecordedValueMLP(a2c.ValueMLP):
+    class RecordedValueMLP(run_module.ValueMLP):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             critics.append(self)
 
-    monkeypatch.setattr(a2c, "ValueMLP", RecordedValueMLP)
+    monkeypatch.setattr(run_module, "ValueMLP", RecordedValueMLP)  # the critic Run.make_critic builds
     calls = []
 
     def advantage_fn(rewards, values, next_values, gamma, lam, episode_ends):
@@ -115,7 +116,7 @@ def test_registered_for_the_command_line():
 
 
 def test_history_and_determinism():
-    config = a2c.Config(total_steps=2_048, eval_every=4, eval_episodes=4)
+    config = a2c.Config(total_steps=2_048, eval_every_steps=500, eval_episodes=4)
     _, h1 = a2c.train("CartPole-v1", config, seed=3)
     _, h2 = a2c.train("CartPole-v1", config, seed=3)
     for column in ("step", "mean_return", "wall_time", "policy_loss", "value_loss", "entropy",
@@ -135,7 +136,7 @@ LEARN_STEPS, LEARN_RETURN = 30_000, 400
 
 @pytest.mark.parametrize("seed", [1])
 def test_a2c_learns_cartpole(seed):
-    config = a2c.Config(total_steps=LEARN_STEPS, eval_every=8, stop_return=LEARN_RETURN)
+    config = a2c.Config(total_steps=LEARN_STEPS, eval_every_steps=1_000, stop_return=LEARN_RETURN)
     _, history = a2c.train("CartPole-v1", config, seed=seed)
     best = history["eval_return"].max()
     assert best >= LEARN_RETURN, f"best evaluation return {best:.1f} after {history['step'].iloc[-1]} steps"
@@ -143,7 +144,7 @@ def test_a2c_learns_cartpole(seed):
 
 def test_continuous_actions_on_pendulum():
     """Pendulum has no terminal state: every episode ends by truncation after 200 steps."""
-    config = a2c.Config(total_steps=1_600, num_envs=4, n_steps=50, eval_every=4, eval_episodes=2)
+    config = a2c.Config(total_steps=1_600, num_envs=4, n_steps=50, eval_every_steps=800, eval_episodes=2)
     policy, history = a2c.train("Pendulum-v1", config, seed=0)
     assert isinstance(policy, GaussianMLP)
     assert len(history) == 8

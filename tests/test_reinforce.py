@@ -59,7 +59,7 @@ def test_reinforce_improves_cartpole(seed):
 
 
 def test_history_columns_and_determinism():
-    config = reinforce.Config(total_steps=3_000, estimator="return", eval_every=2, eval_episodes=4)
+    config = reinforce.Config(total_steps=3_000, estimator="return", eval_every_steps=500, eval_episodes=4)
     _, h1 = reinforce.train("CartPole-v1", config, seed=5)
     _, h2 = reinforce.train("CartPole-v1", config, seed=5)
     for column in ("step", "mean_return", "wall_time", "loss", "entropy", "eval_return"):

@@ -250,8 +250,8 @@ def test_chain_reinforce_is_reproducible_and_reads_success_from_the_chain():
     env = gym.make(CHAIN_ID, m=2, n=4)
     _, h1 = chain_reinforce(env, 2000, lr=0.5, gamma=0.99, seed=3)
     _, h2 = chain_reinforce(env, 2000, lr=0.5, gamma=0.99, seed=3)
-    assert h1.equals(h2)
-    assert list(h1.columns) == ["step", "length", "success", "greedy_optimal"]
+    assert h1.drop(columns="wall_time").equals(h2.drop(columns="wall_time"))
+    assert list(h1.columns) == ["iteration", "step", "length", "success", "greedy_optimal", "wall_time"]
     assert h1["step"].is_monotonic_increasing and h1["step"].iloc[-1] >= 2000
     assert h1["success"].any() and not h1["success"].all()
     assert steps_until(h1, "success") == h1.loc[h1["success"], "step"].iloc[0]

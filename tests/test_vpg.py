@@ -47,7 +47,7 @@ def test_gae_advantages_bootstrap_after_truncation_only():
 # after 5.8k-38k steps (benchmarks/cartpole_solve.py vpg --seeds 20; seed 0: 10.1k), so the 60k budget
 # below holds with a wide margin, and the run is deterministic.
 def test_vpg_defaults_solve_cartpole():
-    config = vpg.Config(total_steps=60_000, eval_every=2, stop_return=475)
+    config = vpg.Config(total_steps=60_000, eval_every_steps=1_000, stop_return=475)
     _, history = vpg.train("CartPole-v1", config, seed=0)
     assert history["eval_return"].max() >= 475, (
         f"best evaluation {history['eval_return'].max():.0f} after {history['step'].iloc[-1]} steps"

@@ -1,9 +1,14 @@
 """Reference algorithms, one module each, all of one shape.
 
-Every module defines a ``Config`` dataclass of documented defaults and
+Every module defines a ``Config`` dataclass of documented defaults (a
+:class:`pgcourse.algos.run.RunConfig`, so ``total_steps``, ``eval_every_steps``,
+``eval_episodes``, ``stop_return`` and ``progress`` are always there) and
 ``train(env_id, config=Config(), seed=0) -> (policy, history)``, where ``history`` is a
-pandas DataFrame with one row per iteration (``step``, ``mean_return``, ``wall_time``, losses and
-diagnostics).  ``ALGORITHMS`` maps the names the command line accepts to those modules.
+pandas DataFrame with one row per iteration (``iteration``, ``step``, ``mean_return``,
+``wall_time``, losses and diagnostics, ``eval_return`` where evaluated).  The set-up, the loop's
+bookkeeping and the clean-up are :class:`pgcourse.algos.run.Run`'s; what the on-policy methods
+share is in :mod:`pgcourse.algos.onpolicy`.  ``ALGORITHMS`` maps the names the command line
+accepts to those modules.
 """
 
 import importlib

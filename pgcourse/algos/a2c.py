@@ -41,25 +41,25 @@ log-std (:func:`pgcourse.policies.make_policy`); environments are vectorised wit
 """
 
 import dataclasses
-import time
 from collections.abc import Callable
 
 import numpy as np
 import torch
 
 from pgcourse import returns
-from pgcourse.policies import ValueMLP, make_policy
-from pgcourse.algos.history import History
-from pgcourse.rollout import Collector, make_vec_env
+from pgcourse.algos.onpolicy import explained_variance
+from pgcourse.algos.run import Run, RunConfig, adam
 
 
 @dataclasses.dataclass
-class Config:
+class Config(RunConfig):
     """Settings of A2C; with the defaults, CartPole-v1 first reaches an evaluation return of 475
-    after about 12k steps (median of seeds 0-9, ``benchmarks/cartpole_solve.py a2c``)."""
+    after about 12k steps (median of seeds 0-9, ``benchmarks/cartpole_solve.py a2c``).
 
-    total_steps: int = 100_000
-    """Environment steps to train for (the run stops after the first batch that reaches it)."""
+    The settings every algorithm has (``total_steps``, ``eval_every_steps``, ``eval_episodes``,
+    ``stop_return``, ``progress``) are those of :class:`pgcourse.algos.run.RunConfig`.
+    """
+
     num_envs: int = 8
     """N, parallel copies of the environment."""
     n_steps: int = 16
@@ -84,14 +84,6 @@ class Config:
     """Hidden layer widths of the actor and of the critic."""
     advantage_fn: Callable | None = None
     """Replaces :func:`pgcourse.returns.gae`, called with the same arguments (the exercises use it)."""
-    eval_every: int = 0
-    """Evaluate the deterministic policy every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation (column ``eval_return``)."""
-    stop_return: float | None = None
-    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 def a2c_loss(log_probs, advantages, values, value_targets, entropy, value_coef=0.5, entropy_coef=0.0):
@@ -106,75 +98,54 @@ def a2c_loss(log_probs, advantages, values, value_targets, entropy, value_coef=0
     return policy_loss + value_coef * value_loss - entropy_coef * entropy.mean()
 
 
-def _explained_variance(values, targets):
-    """1 - Var[R_hat - V] / Var[R_hat]: 1 for a perfect critic, 0 for a constant one."""
-    var = np.var(targets)
-    return float(1.0 - np.var(targets - values) / var) if var > 0 else float("nan")
-
-
 def train(env_id, config=Config(), seed=0):
     """Train an actor and a critic with A2C; return ``(policy, history)``.
 
-    ``history`` has one row per iteration: ``step`` (environment steps so far), ``mean_return``
-    (of the episodes that finished in the iteration, NaN if none did), ``wall_time`` (seconds of
-    training, evaluations excluded), ``policy_loss``, ``value_loss``, ``entropy``,
-    ``explained_variance``, ``grad_norm`` (of the actor, before clipping), and ``eval_return``
-    when evaluating.
+    ``history`` has one row per iteration: ``iteration``, ``step`` (environment steps so far),
+    ``mean_return`` (of the episodes that finished in the iteration, NaN if none did),
+    ``policy_loss``, ``value_loss``, ``entropy``, ``explained_variance``, ``grad_norm`` (of the
+    actor, before clipping), ``episodes``, ``wall_time`` (seconds of training, evaluations
+    excluded), and ``eval_return`` where an evaluation was made.
     """
     advantage_fn = config.advantage_fn or returns.gae
-    torch.set_num_threads(1)  # small networks run fastest single-threaded
-    torch.manual_seed(seed)
-    envs = make_vec_env(env_id, config.num_envs)
-    collector = Collector(envs, seed=seed)
-    policy = make_policy(envs.single_observation_space, envs.single_action_space, config.hidden)
-    critic = ValueMLP(envs.single_observation_space.shape[0], config.hidden)
-    optimizer = torch.optim.Adam([
-        {"params": policy.parameters(), "lr": config.lr},
-        {"params": critic.parameters(), "lr": config.value_lr or config.lr},
-    ])
+    with Run("a2c", env_id, config, seed, num_envs=config.num_envs) as run:
+        policy = run.make_policy(config.hidden)
+        critic = run.make_critic(config.hidden)
+        optimizer = adam((policy, config.lr), (critic, config.value_lr or config.lr))
+        while not run.done():
+            batch = run.collector.segment(policy, config.n_steps, value_fn=critic)
+            advantages = advantage_fn(
+                batch.rewards, batch.values, batch.next_values, config.gamma, config.lam,
+                episode_ends=batch.episode_ends,
+            )
+            value_targets = advantages + batch.values
+            policy_advantages = returns.normalize(advantages) if config.normalize_advantages else advantages
 
-    history = History("a2c", env_id, config, seed)
-    wall = 0.0
-    while not history.done(collector.total_steps):
-        start = time.perf_counter()
-        batch = collector.segment(policy, config.n_steps, value_fn=critic)
-        advantages = advantage_fn(
-            batch.rewards, batch.values, batch.next_values, config.gamma, config.lam,
-            episode_ends=batch.episode_ends,
-        )
-        value_targets = advantages + batch.values
-        policy_advantages = returns.normalize(advantages) if config.normalize_advantages else advantages
+            t = batch.to_torch()
+            dist = policy(t.obs)
+            log_probs, entropy = dist.log_prob(t.actions), dist.entropy()
+            values = critic(t.obs)
+            adv_t = torch.as_tensor(policy_advantages, dtype=torch.float32)
+            targets_t = torch.as_tensor(value_targets, dtype=torch.float32)
+            loss = a2c_loss(log_probs, adv_t, values, targets_t, entropy, config.value_coef, config.entropy_coef)
 
-        t = batch.to_torch()
-        dist = policy(t.obs)
-        log_probs, entropy = dist.log_prob(t.actions), dist.entropy()
-        values = critic(t.obs)
-        adv_t = torch.as_tensor(policy_advantages, dtype=torch.float32)
-        targets_t = torch.as_tensor(value_targets, dtype=torch.float32)
-        loss = a2c_loss(log_probs, adv_t, values, targets_t, entropy, config.value_coef, config.entropy_coef)
+            optimizer.zero_grad()
+            loss.backward()
+            grad_norm = _clip(policy, config.max_grad_norm)
+            _clip(critic, config.max_grad_norm)
+            optimizer.step()
 
-        optimizer.zero_grad()
-        loss.backward()
-        grad_norm = _clip(policy, config.max_grad_norm)
-        _clip(critic, config.max_grad_norm)
-        optimizer.step()
-        wall += time.perf_counter() - start
-
-        with torch.no_grad():
-            row = {
-                "step": collector.total_steps,
-                "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
-                "wall_time": wall,
-                "policy_loss": -(log_probs * adv_t).mean().item(),
-                "value_loss": (values - targets_t).pow(2).mean().item(),
-                "entropy": entropy.mean().item(),
-                "explained_variance": _explained_variance(batch.values, value_targets),
-                "grad_norm": grad_norm,
-                "episodes": len(batch.episode_returns),
-            }
-        history.log(policy, row)
-    envs.close()
-    return policy, history.table()
+            with torch.no_grad():
+                run.log({
+                    "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
+                    "policy_loss": -(log_probs * adv_t).mean().item(),
+                    "value_loss": (values - targets_t).pow(2).mean().item(),
+                    "entropy": entropy.mean().item(),
+                    "explained_variance": explained_variance(batch.values, value_targets),
+                    "grad_norm": grad_norm,
+                    "episodes": len(batch.episode_returns),
+                }, policy)
+        return policy, run.table()
 
 
 def _clip(module, max_norm):

@@ -23,26 +23,24 @@ Gaussian with a learned log-std), both from :func:`pgcourse.policies.make_policy
 """
 
 import dataclasses
-import time
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from pgcourse import returns
-from pgcourse.policies import make_policy
-from pgcourse.algos.history import History
-from pgcourse.rollout import Collector, make_vec_env
+from pgcourse.algos.run import Run, RunConfig, adam
 
 ESTIMATORS = ("return", "reward_to_go", "discounted")
 
 
 @dataclasses.dataclass
-class Config:
-    """Settings of REINFORCE; the defaults learn CartPole-v1 in about 100k steps."""
+class Config(RunConfig):
+    """Settings of REINFORCE; the defaults learn CartPole-v1 in about 100k steps.
 
-    total_steps: int = 100_000
-    """Environment steps to train for (the run stops after the first batch that reaches it)."""
+    The settings every algorithm has (``total_steps``, ``eval_every_steps``, ``eval_episodes``,
+    ``stop_return``, ``progress``) are those of :class:`pgcourse.algos.run.RunConfig`.
+    """
+
     estimator: str = "reward_to_go"
     """psi_t: "return" (Algorithm 1), "reward_to_go" (Algorithm 2), "discounted" (Algorithm 3)."""
     gamma: float = 0.99
@@ -57,14 +55,6 @@ class Config:
     """Adam step size for theta."""
     hidden: tuple = (32, 32)
     """Hidden layer widths of the policy network."""
-    eval_every: int = 0
-    """Evaluate the deterministic policy every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation (column ``eval_return``)."""
-    stop_return: float | None = None
-    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 def episode_ids(episode_ends):
@@ -101,47 +91,35 @@ def surrogate_loss(log_probs, psi):
 def train(env_id, config=Config(), seed=0):
     """Train a policy with REINFORCE; return ``(policy, history)``.
 
-    ``history`` has one row per iteration: ``step`` (environment steps so far), ``mean_return``
-    (of the episodes of the batch), ``wall_time`` (seconds of training, evaluations excluded),
-    ``loss``, ``entropy``, ``grad_norm``, ``episodes``, and ``eval_return`` when evaluating.
+    ``history`` has one row per iteration: ``iteration``, ``step`` (environment steps so far),
+    ``mean_return`` (of the episodes of the batch), ``loss``, ``entropy``, ``grad_norm``,
+    ``episodes``, ``wall_time`` (seconds of training, evaluations excluded), and ``eval_return``
+    where an evaluation was made.
     """
     if config.estimator not in ESTIMATORS:
         raise ValueError(f"unknown estimator {config.estimator!r}; choose one of {ESTIMATORS}")
-    torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    envs = make_vec_env(env_id, config.num_envs)
-    collector = Collector(envs, seed=seed)
-    policy = make_policy(envs.single_observation_space, envs.single_action_space, config.hidden)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
+    with Run("reinforce", env_id, config, seed, num_envs=config.num_envs) as run:
+        policy = run.make_policy(config.hidden)
+        optimizer = adam((policy, config.lr))
+        while not run.done():
+            batch = run.collector.episodes(policy, config.episodes_per_batch)
+            psi = compute_psi(batch.rewards, batch.episode_ends, config.estimator, config.gamma)
+            if config.normalize:
+                psi = returns.normalize(psi)
 
-    history = History("reinforce", env_id, config, seed)
-    wall = 0.0
-    while not history.done(collector.total_steps):
-        start = time.perf_counter()
-        batch = collector.episodes(policy, config.episodes_per_batch)
-        psi = compute_psi(batch.rewards, batch.episode_ends, config.estimator, config.gamma)
-        if config.normalize:
-            psi = returns.normalize(psi)
+            t = batch.to_torch()
+            dist = policy(t.obs)
+            loss = surrogate_loss(dist.log_prob(t.actions), torch.as_tensor(psi, dtype=torch.float32))
+            optimizer.zero_grad()
+            loss.backward()
+            grad_norm = torch.nn.utils.get_total_norm([p.grad for p in policy.parameters()])
+            optimizer.step()
 
-        obs = torch.as_tensor(batch.obs, dtype=torch.float32)
-        actions = torch.as_tensor(batch.actions)
-        dist = policy(obs)
-        loss = surrogate_loss(dist.log_prob(actions), torch.as_tensor(psi, dtype=torch.float32))
-        optimizer.zero_grad()
-        loss.backward()
-        grad_norm = torch.nn.utils.get_total_norm([p.grad for p in policy.parameters()])
-        optimizer.step()
-        wall += time.perf_counter() - start
-
-        row = {
-            "step": collector.total_steps,
-            "mean_return": float(np.mean(batch.episode_returns)),
-            "wall_time": wall,
-            "loss": loss.item(),
-            "entropy": dist.entropy().mean().item(),
-            "grad_norm": grad_norm.item(),
-            "episodes": len(batch.episode_returns),
-        }
-        history.log(policy, row)
-    envs.close()
-    return policy, history.table()
+            run.log({
+                "mean_return": float(np.mean(batch.episode_returns)),
+                "loss": loss.item(),
+                "entropy": dist.entropy().mean().item(),
+                "grad_norm": grad_norm.item(),
+                "episodes": len(batch.episode_returns),
+            }, policy)
+        return policy, run.table()

@@ -26,24 +26,24 @@ baseline and do not count it as actor-critic: its value function never bootstrap
 """
 
 import dataclasses
-import time
 
 import numpy as np
 import torch
 
 from pgcourse import returns
+from pgcourse.algos.onpolicy import explained_variance
+from pgcourse.algos.run import Run, RunConfig, adam
 from pgcourse.baselines import ValueBaseline
-from pgcourse.policies import make_policy
-from pgcourse.algos.history import History
-from pgcourse.rollout import Collector, make_vec_env
 
 
 @dataclasses.dataclass
-class Config:
-    """Settings of vanilla policy gradient; with these defaults it solves CartPole-v1 (benchmarks/cartpole_solve.py vpg)."""
+class Config(RunConfig):
+    """Settings of vanilla policy gradient; with these defaults it solves CartPole-v1 (benchmarks/cartpole_solve.py vpg).
 
-    total_steps: int = 100_000
-    """Environment steps to train for (the run stops after the first batch that reaches it)."""
+    The settings every algorithm has (``total_steps``, ``eval_every_steps``, ``eval_episodes``,
+    ``stop_return``, ``progress``) are those of :class:`pgcourse.algos.run.RunConfig`.
+    """
+
     gamma: float = 0.99
     """Discount of the reward-to-go and of the value function."""
     lam: float | None = 0.95
@@ -64,14 +64,6 @@ class Config:
     """Minibatch size of the value regression."""
     hidden: tuple = (32, 32)
     """Hidden layer widths of the policy and of the value network."""
-    eval_every: int = 0
-    """Evaluate the deterministic policy every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation (column ``eval_return``)."""
-    stop_return: float | None = None
-    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 def advantages_and_targets(batch, gamma, lam=None):
@@ -90,58 +82,47 @@ def advantages_and_targets(batch, gamma, lam=None):
 def train(env_id, config=Config(), seed=0):
     """Train a policy with vanilla policy gradient; return ``(policy, history)``.
 
-    ``history`` has one row per iteration: ``step``, ``mean_return`` (episodes of the batch),
-    ``wall_time`` (seconds of training, evaluations excluded), ``policy_loss``, ``value_loss``,
-    ``entropy``, ``explained_variance`` (of the targets by V_phi before the refit), ``episodes``,
-    and ``eval_return`` when evaluating.
+    ``history`` has one row per iteration: ``iteration``, ``step``, ``mean_return`` (episodes of
+    the batch), ``policy_loss``, ``value_loss``, ``entropy``, ``explained_variance`` (of the
+    targets by V_phi before the refit), ``episodes``, ``wall_time`` (seconds of training,
+    evaluations excluded), and ``eval_return`` where an evaluation was made.
     """
-    torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    envs = make_vec_env(env_id, config.num_envs)
-    collector = Collector(envs, seed=seed)
-    policy = make_policy(envs.single_observation_space, envs.single_action_space, config.hidden)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
-    baseline = ValueBaseline(
-        envs.single_observation_space.shape[0],
-        config.hidden,
-        lr=config.value_lr,
-        epochs=config.value_epochs,
-        minibatch_size=config.value_minibatch,
-        seed=seed,
-    )
+    with Run("vpg", env_id, config, seed, num_envs=config.num_envs) as run:
+        policy = run.make_policy(config.hidden)
+        optimizer = adam((policy, config.lr))
+        baseline = ValueBaseline(
+            run.envs.single_observation_space.shape[0],
+            config.hidden,
+            lr=config.value_lr,
+            epochs=config.value_epochs,
+            minibatch_size=config.value_minibatch,
+            seed=seed,
+        )
+        while not run.done():
+            batch = run.collector.episodes(policy, config.episodes_per_batch, value_fn=baseline.net)
+            adv, targets = advantages_and_targets(batch, config.gamma, config.lam)
+            explained = explained_variance(batch.values, targets)
+            if config.normalize_advantages:
+                adv = returns.normalize(adv)
 
-    history = History("vpg", env_id, config, seed)
-    wall = 0.0
-    while not history.done(collector.total_steps):
-        start = time.perf_counter()
-        batch = collector.episodes(policy, config.episodes_per_batch, value_fn=baseline.net)
-        adv, targets = advantages_and_targets(batch, config.gamma, config.lam)
-        explained = 1.0 - np.var(targets - batch.values) / max(np.var(targets), 1e-8)
-        if config.normalize_advantages:
-            adv = returns.normalize(adv)
+            # Policy: one step on the surrogate, with the advantages of the old baseline.
+            t = batch.to_torch()
+            dist = policy(t.obs)
+            log_probs = dist.log_prob(t.actions)
+            policy_loss = -(log_probs * torch.as_tensor(adv, dtype=torch.float32)).mean()
+            optimizer.zero_grad()
+            policy_loss.backward()
+            optimizer.step()
 
-        # Policy: one step on the surrogate, with the advantages of the old baseline.
-        dist = policy(torch.as_tensor(batch.obs, dtype=torch.float32))
-        log_probs = dist.log_prob(torch.as_tensor(batch.actions))
-        policy_loss = -(log_probs * torch.as_tensor(adv, dtype=torch.float32)).mean()
-        optimizer.zero_grad()
-        policy_loss.backward()
-        optimizer.step()
+            # Baseline: refit V_phi on this batch, for the next one.
+            value_loss = baseline.fit(batch.obs, targets)
 
-        # Baseline: refit V_phi on this batch, for the next one.
-        value_loss = baseline.fit(batch.obs, targets)
-        wall += time.perf_counter() - start
-
-        row = {
-            "step": collector.total_steps,
-            "mean_return": float(np.mean(batch.episode_returns)),
-            "wall_time": wall,
-            "policy_loss": policy_loss.item(),
-            "value_loss": value_loss,
-            "entropy": dist.entropy().mean().item(),
-            "explained_variance": float(explained),
-            "episodes": len(batch.episode_returns),
-        }
-        history.log(policy, row)
-    envs.close()
-    return policy, history.table()
+            run.log({
+                "mean_return": float(np.mean(batch.episode_returns)),
+                "policy_loss": policy_loss.item(),
+                "value_loss": value_loss,
+                "entropy": dist.entropy().mean().item(),
+                "explained_variance": explained,
+                "episodes": len(batch.episode_returns),
+            }, policy)
+        return policy, run.table()
