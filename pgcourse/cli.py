@@ -2,7 +2,7 @@
 
 ::
 
-    pgcourse train ALGO --env ENV --steps N --seed S --out DIR
+    pgcourse train ALGO --env ENV --steps N --seed S --eval-every STEPS --stop-return R --out DIR
     pgcourse release [NAME ...]
     pgcourse check NOTEBOOK
     pgcourse grade SUBMISSIONS --assignment NAME --out DIR [--jobs N] [--redo] ...
@@ -27,8 +27,11 @@ def cmd_train(args) -> int:
     module = algos.get(args.algo)
     config = module.Config()
     changes = {"total_steps": args.steps} if args.steps is not None else {}
-    if "progress" in {f.name for f in dataclasses.fields(config)}:
-        changes["progress"] = None if args.progress else False
+    if args.eval_every is not None:
+        changes["eval_every_steps"] = args.eval_every
+    if args.stop_return is not None:
+        changes["stop_return"] = args.stop_return
+    changes["progress"] = None if args.progress else False
     config = dataclasses.replace(config, **changes)
     env = args.env or getattr(module, "DEFAULT_ENV", None)
     if env is None:
@@ -41,13 +44,22 @@ def cmd_train(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    ax = learning_curves({f"{args.algo} (seed {args.seed})": [history]}, x="step", y="mean_return")
+    curves = {f"{args.algo} (seed {args.seed}), training episodes": [history]}
+    ax = learning_curves(curves, x="step", y="mean_return")
+    evaluated = "eval_return" in history
+    if evaluated:  # the deterministic policy on fresh episodes, every --eval-every steps
+        evals = history.dropna(subset=["eval_return"])
+        ax.plot(evals["step"], evals["eval_return"], "o-", ms=3, label="evaluation")
+        ax.legend()
     ax.set_title(f"{args.algo} on {env}")
     ax.figure.savefig(out / "learning_curve.png", dpi=120, bbox_inches="tight")
     finished = history["mean_return"].dropna()
     last = f"{finished.iloc[-1]:.1f}" if len(finished) else "n/a"
-    print(f"{len(history)} iterations, {int(history['step'].iloc[-1])} steps, last mean return {last}; "
-          f"wrote {out / 'history.csv'} and {out / 'learning_curve.png'}")
+    last_eval = ""
+    if evaluated:
+        last_eval = f", last evaluation {history['eval_return'].dropna().iloc[-1]:.1f}"
+    print(f"{len(history)} iterations, {int(history['step'].iloc[-1])} steps, last mean return {last}"
+          f"{last_eval}; wrote {out / 'history.csv'} and {out / 'learning_curve.png'}")
     return 0
 
 
@@ -109,6 +121,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--env")
     t.add_argument("--steps", type=int, help="environment steps (Config.total_steps)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--eval-every", type=int, metavar="STEPS",
+                   help="evaluate on fresh episodes every STEPS environment steps (Config.eval_every_steps)")
+    t.add_argument("--stop-return", type=float, metavar="R",
+                   help="stop once an evaluation reaches R (Config.stop_return)")
     t.add_argument("--out", default="runs/latest")
     t.add_argument("--no-progress", dest="progress", action="store_false")
     t.set_defaults(func=cmd_train)

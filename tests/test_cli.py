@@ -93,6 +93,21 @@ def test_train_writes_history_and_learning_curve(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
 
 
+def test_train_evaluates_every_steps_and_stops_at_the_return(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "reinforce", "--env", "CartPole-v1", "--steps", "3000", "--seed", "1",
+                 "--eval-every", "1000", "--out", str(out), "--no-progress"]) == 0
+    history = pd.read_csv(out / "history.csv")
+    evals = history.dropna(subset=["eval_return"])
+    assert len(evals) == 3 and evals["step"].iloc[0] >= 1000  # at 1000, 2000 and 3000 steps
+    assert "last evaluation" in capsys.readouterr().out
+    # the first evaluation reaches any return below 9, the shortest CartPole episode: stop there
+    assert main(["train", "reinforce", "--env", "CartPole-v1", "--steps", "3000", "--seed", "1",
+                 "--eval-every", "1000", "--stop-return", "5", "--out", str(out), "--no-progress"]) == 0
+    history = pd.read_csv(out / "history.csv")
+    assert history["eval_return"].notna().sum() == 1 and history["eval_return"].notna().iloc[-1]
+
+
 def test_train_rejects_an_unknown_algorithm():
     with pytest.raises(ValueError, match="unknown algorithm 'nope'"):
         main(["train", "nope", "--env", "CartPole-v1"])
