@@ -9,9 +9,10 @@ and it stays unbiased for any b_t that does not depend on a_t or on anything aft
 compares:
 
 =============================  ==========================================================
-``constant_baseline``          b = mean of the returns
-``normalize_returns``          (G - mean) / std over the batch (Algorithm 4)
+``constant_baseline``          b = mean of the returns (Algorithm 4, standardised over the batch,
+                               is :func:`pgcourse.returns.normalize`)
 ``optimal_constant_baseline``  b = sum_i |grad log P(tau_i)|^2 R_i / sum_i |grad log P(tau_i)|^2
+                               (:func:`pgcourse.score.optimal_constant_baseline` itself)
 ``time_baseline``              b_t = mean of G_t over the episodes still running at time t
 ``ValueBaseline``              b(s_t) = V_phi(s_t), a network fitted by regression on G_t
 =============================  ==========================================================
@@ -29,13 +30,11 @@ import numpy as np
 import torch
 from torch.func import functional_call, grad, vmap
 
-from pgcourse import returns as _returns
-from pgcourse import score as _score
 from pgcourse.policies import ValueMLP
+from pgcourse.score import optimal_constant_baseline  # the one implementation (Chapters 2 and 4)
 
 __all__ = [
     "constant_baseline",
-    "normalize_returns",
     "optimal_constant_baseline",
     "time_baseline",
     "ValueBaseline",
@@ -64,38 +63,17 @@ def _like(result, reference):
 
 
 def constant_baseline(returns):
-    """b = the mean of ``returns`` (the returns R(tau) of the episodes, or the G_t of all steps)."""
+    """b = the mean of ``returns`` (the returns R(tau) of the episodes, or the G_t of all steps).
+
+    Book: Chapter 4, section baselines-constant.
+    """
     return float(_numpy(returns).mean())
-
-
-def normalize_returns(returns, eps=1e-8):
-    """Algorithm 4: (G - mean(G)) / (std(G) + eps) over the whole batch.
-
-    Subtracting the mean is a constant baseline; dividing by the standard deviation rescales the
-    step so that its size does not depend on the scale of the rewards.
-    """
-    return _returns.normalize(returns, eps)
-
-
-def optimal_constant_baseline(scores, episode_returns, per_parameter=False):
-    r"""The variance-minimising constant baseline of Greensmith, Bartlett and Baxter (2004).
-
-    ``scores`` has shape (m, d): row i is grad_theta log P(tau_i | theta) = sum_t grad log pi(a_t|s_t)
-    (see :func:`trajectory_scores`); ``episode_returns`` has shape (m,). For the estimator
-    g = grad log P(tau) (R(tau) - b),
-
-    * ``per_parameter=False``: one number, b* = sum_i |g_i|^2 R_i / sum_i |g_i|^2, which minimises
-      the trace of the covariance (the sum of the variances of all d coordinates);
-    * ``per_parameter=True``: a vector, b*_k = sum_i g_ik^2 R_i / sum_i g_ik^2, which minimises the
-      variance of each coordinate k separately (so the trace at least as well).
-
-    numpy in, numpy out (a float or an array); torch in, torch out.
-    """
-    return _score.optimal_constant_baseline(scores, episode_returns, per_component=per_parameter)
 
 
 def time_baseline(returns, episode_ends):
     """b_t = mean of G_t over the episodes of the batch that are still running at time t.
+
+    Book: Chapter 4, section baselines-time-state.
 
     ``returns`` (T,) are the reward-to-go values G_t of a stream of whole episodes and
     ``episode_ends`` (T,) marks their last steps; the result has shape (T,), the baseline of each
@@ -152,6 +130,8 @@ class ValueBaseline:
 
 def step_scores(policy, obs, actions):
     """Per-step scores grad_theta log pi_theta(a_t | s_t), one flattened row per step: (T, d).
+
+    Book: Chapter 2, section score-autodiff (the score of a network policy, by autodiff).
 
     The parameters are concatenated in the order of ``policy.named_parameters()``. Computed for all
     steps at once with ``torch.func`` (a vectorised map of the gradient of one log-probability).

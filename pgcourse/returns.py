@@ -35,7 +35,9 @@ import torch
 
 __all__ = [
     "discounted_return",
+    "trajectory_returns",
     "reward_to_go",
+    "monte_carlo_advantages",
     "td_residuals",
     "n_step_returns",
     "gae",
@@ -140,8 +142,28 @@ def discounted_return(rewards, gamma) -> float:
     return float(np.sum(gamma ** np.arange(len(r)) * r))
 
 
+def trajectory_returns(rewards, episode_ends=None):
+    r"""The whole return $R(\tau) = \sum_t r_t$ of the episode containing each step, shape of ``rewards``.
+
+    Book: Chapter 3, Algorithm 1 (the weight $\psi_t = R(\tau)$ of every step of $\tau$).
+
+    Undiscounted and without bootstrapping, as Algorithm 1 is for whole episodes: it is the
+    reward-to-go $G_0$ of the episode's first step, carried forward to all its steps.
+    """
+    r = _check_stream(rewards, "rewards")
+    ends = _check_ends(episode_ends, r.shape)
+    G = _backward_recursion(r, 1.0 - ends)  # undiscounted reward-to-go within each episode
+    R = G.copy()
+    for t in range(1, len(r)):  # a step that does not start an episode has the return of its predecessor
+        R[t] = np.where(ends[t - 1] == 1.0, G[t], R[t - 1])
+    return _like(R, rewards)
+
+
 def reward_to_go(rewards, gamma=1.0, episode_ends=None):
     r"""Reward-to-go $G_t = \sum_{t'=t}^{e_t} \gamma^{t'-t} r_{t'}$ of every step.
+
+    Book: Chapter 3, Algorithm 2 ($\gamma = 1$, $\psi_t = G_t$) and Algorithm 3 ($\gamma < 1$,
+    $\psi_t = G^\gamma_t$).
 
     $e_t$ is the last step of the episode containing $t$ (or the last step of the data).
     Computed by the backward recursion $G_t = r_t + \gamma (1 - d_t) G_{t+1}$, $G_T = 0$.
@@ -158,6 +180,8 @@ def reward_to_go(rewards, gamma=1.0, episode_ends=None):
 def td_residuals(rewards, values, next_values, gamma):
     r"""TD residuals $\delta_t = r_t + \gamma V(s_{t+1}) - V(s_t)$.
 
+    Book: Chapter 5, section ac-mc-vs-bootstrap; Chapter 6, section gae-telescoping.
+
     ``values[t]`` $= V(s_t)$, ``next_values[t]`` $= V(s_{t+1})$ (0 after a terminal state).
     """
     r = _check_stream(rewards, "rewards")
@@ -167,8 +191,41 @@ def td_residuals(rewards, values, next_values, gamma):
     return _like(r + gamma * next_v - v, rewards)
 
 
+def _bootstrapped_returns(r, next_v, gamma, ends):
+    """H_t, the discounted return from t to the end of its segment plus the bootstrap there.
+
+    The end of the data counts as a segment end too (d_{T-1} = 1):
+    H_t = r_t + gamma [(1 - d_t) H_{t+1} + d_t next_values_t]. Returns (H, segment-end flags).
+    """
+    seg_end = ends.copy()
+    if len(seg_end):
+        seg_end[-1] = 1.0
+    H = _backward_recursion(r + gamma * seg_end * next_v, gamma * (1.0 - seg_end))
+    return H, seg_end
+
+
+def monte_carlo_advantages(rewards, values, next_values, gamma, episode_ends=None):
+    r"""$\hat A_t = G_t - V(s_t)$ with the Monte Carlo return $G_t$ of the rest of the episode.
+
+    Book: Chapter 4, Algorithm 5 (the fitted state-value baseline, $\psi_t = G_t - V_\phi(s_t)$).
+    $G_t = r_t + \gamma G_{t+1}$ inside an episode; at its last step the tail is ``next_values``,
+    which is 0 after a termination (plain reward-to-go) and V(final observation) after a
+    time-limit truncation: that value stands in for the rewards the time limit cut off, the
+    package's one rule for truncations. The value targets are ``advantages + values`` ($G_t$).
+    """
+    r = _check_stream(rewards, "rewards")
+    v = _check_like(values, "values", r.shape)
+    next_v = _check_like(next_values, "next_values", r.shape)
+    gamma = _check_unit(gamma, "gamma")
+    ends = _check_ends(episode_ends, r.shape)
+    G, _ = _bootstrapped_returns(r, next_v, gamma, ends)
+    return _like(G - v, rewards)
+
+
 def n_step_returns(rewards, next_values, gamma, n, episode_ends=None):
     r"""n-step returns $G_t^{(n)} = \sum_{k=0}^{n-1} \gamma^k r_{t+k} + \gamma^n V(s_{t+n})$.
+
+    Book: Chapter 5, section ac-n-step.
 
     If the episode (or the data) ends after $m < n$ steps, at step $t+m-1$, the sum stops
     there and bootstraps from that step: $\sum_{k<m} \gamma^k r_{t+k} + \gamma^m$
@@ -193,9 +250,7 @@ def n_step_returns(rewards, next_values, gamma, n, episode_ends=None):
     # Count the end of the data as a segment end too (d_{T-1} = 1), then
     #   H_t = r_t + gamma [(1 - d_t) H_{t+1} + d_t V(s_{t+1})]   return to the segment end
     #   m_t = 1 + (1 - d_t) m_{t+1}                             steps to the segment end
-    seg_end = ends.copy()
-    seg_end[-1] = 1.0
-    H = _backward_recursion(r + gamma * seg_end * next_v, gamma * (1.0 - seg_end))
+    H, seg_end = _bootstrapped_returns(r, next_v, gamma, ends)
     steps_left = _backward_recursion(np.ones_like(r), 1.0 - seg_end)
 
     G = H.copy()
@@ -207,6 +262,9 @@ def n_step_returns(rewards, next_values, gamma, n, episode_ends=None):
 
 def gae(rewards, values, next_values, gamma, lam, episode_ends=None):
     r"""Generalized advantage estimates $\hat A_t = \sum_{l \ge 0} (\gamma\lambda)^l \delta_{t+l}$.
+
+    Book: Chapter 6, section gae-definition (and section gae-average: the exponentially weighted
+    average of the n-step advantages).
 
     The sum stops at the end of the episode containing $t$ (and at the end of the data).
     Computed by the backward recursion
@@ -231,6 +289,9 @@ def gae(rewards, values, next_values, gamma, lam, episode_ends=None):
 
 def normalize(x, eps=1e-8):
     r"""Standardise over all elements: $(x - \bar x) / (\operatorname{std}(x) + \epsilon)$.
+
+    Book: Chapter 4, Algorithm 4 (returns standardised over the batch); the algorithms also use it
+    to standardise advantages.
 
     Uses the population standard deviation (``ddof=0``). Any shape is accepted.
     """

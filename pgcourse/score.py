@@ -113,6 +113,10 @@ def sample(
 def per_sample_scores(dist_fn: DistFn, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     r"""The scores g_i = grad_theta log p_theta(x_i) of n given samples, shape ``(n,) + theta.shape``.
 
+    Book: Chapter 2, section score-derivation-integral (for a parameter tensor theta; a network
+    policy's per-step scores, with one observation per sample, are
+    :func:`pgcourse.baselines.step_scores`).
+
     Stacked, the scores are the n x d Jacobian G of the n log-probabilities with respect to theta.
     A backward pass gives a vector-Jacobian product G^T v: a weighted sum of the rows, not the
     rows themselves (that would take n passes). The "double backward" trick gets the d columns
@@ -153,14 +157,18 @@ def _squared_norms(scores: torch.Tensor) -> torch.Tensor:
     return scores.reshape(scores.shape[0], -1).pow(2).sum(dim=1)
 
 
-def optimal_constant_baseline(scores, f_values, per_component: bool = False):
+def optimal_constant_baseline(scores, f_values, per_parameter: bool = False):
     r"""The variance-minimising constant baseline, estimated from n samples.
+
+    Book: Chapter 2, section score-baselines; Chapter 4, section baselines-optimal (the same
+    formula with the trajectory scores grad log P(tau_i) and the returns R(tau_i):
+    :func:`pgcourse.baselines.optimal_constant_baseline` is this function).
 
     With scores g_i (shape ``(n,) + P``) and values f_i (shape ``(n,)``):
 
-        b* = sum_i ||g_i||^2 f_i / sum_i ||g_i||^2            (per_component=False, a scalar)
+        b* = sum_i ||g_i||^2 f_i / sum_i ||g_i||^2            (per_parameter=False, a scalar)
 
-    minimises the trace of the covariance of (f - b) g. With ``per_component=True`` every
+    minimises the trace of the covariance of (f - b) g. With ``per_parameter=True`` every
     component k of theta gets its own baseline b*_k = sum_i g_ik^2 f_i / sum_i g_ik^2 (shape P),
     which minimises each component's variance separately (so the trace too, at least as well).
     Numpy in -> numpy out, torch in -> torch out. Computed from the same samples it is used on,
@@ -169,7 +177,7 @@ def optimal_constant_baseline(scores, f_values, per_component: bool = False):
     is_numpy = not isinstance(scores, torch.Tensor)
     g = torch.as_tensor(scores, dtype=torch.float64)
     f = torch.as_tensor(f_values, dtype=torch.float64)
-    if per_component:
+    if per_parameter:
         w = g.pow(2)  # (n, *P)
         f = f.reshape((-1,) + (1,) * (g.dim() - 1))
         b = (w * f).sum(dim=0) / w.sum(dim=0)
@@ -177,7 +185,7 @@ def optimal_constant_baseline(scores, f_values, per_component: bool = False):
         w = _squared_norms(g)  # (n,)
         b = (w * f).sum() / w.sum()
     if is_numpy:
-        return b.numpy() if per_component else float(b)
+        return b.numpy() if per_parameter else float(b)
     return b.to(scores.dtype)
 
 

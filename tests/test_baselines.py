@@ -19,13 +19,6 @@ def test_constant_baseline_is_the_mean():
     assert baselines.constant_baseline(torch.tensor([1.0, 2.0, 6.0])) == pytest.approx(3.0)
 
 
-def test_normalize_returns_has_zero_mean_unit_std():
-    x = np.array([1.0, 2.0, 3.0, 10.0])
-    z = baselines.normalize_returns(x)
-    assert z.mean() == pytest.approx(0.0, abs=1e-12)
-    assert z.std() == pytest.approx(1.0, abs=1e-6)
-
-
 def test_time_baseline_averages_over_running_episodes():
     # three episodes of lengths 3, 1, 2; G_t of each, time-major stream
     G = np.array([6.0, 5.0, 3.0, 4.0, 8.0, 2.0])

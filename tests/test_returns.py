@@ -7,10 +7,12 @@ import torch
 from pgcourse.returns import (
     discounted_return,
     gae,
+    monte_carlo_advantages,
     n_step_returns,
     normalize,
     reward_to_go,
     td_residuals,
+    trajectory_returns,
 )
 
 GAMMA = 0.9
@@ -239,6 +241,44 @@ def test_long_n_step_return_is_full_bootstrapped_return(shape, extra, with_ends)
     result = n_step_returns(r, nv, GAMMA, n, ends if with_ends else None)
     expected = bootstrapped_return(r, nv, GAMMA, ends)
     np.testing.assert_allclose(result, expected, rtol=1e-10, atol=1e-10)
+
+
+@grid
+@backends
+def test_monte_carlo_advantages_are_bootstrapped_return_minus_values(shape, backend):
+    """Algorithm 5: G_t bootstraps from next_values at every episode end (0 after a termination,
+    V(final obs) after a truncation) and at the end of the data."""
+    r, v, nv, ends = make_data(shape, 9)
+    expected = bootstrapped_return(r, nv, GAMMA, ends) - v
+    r, v, nv, ends = to_backend([r, v, nv, ends], backend)
+    check_result(monte_carlo_advantages(r, v, nv, GAMMA, ends), expected, backend)
+
+
+def test_monte_carlo_advantages_hand_example():
+    # episode 1 = steps 0-1 (terminated: next value 0), episode 2 = steps 2-3 (truncated: V = 10)
+    r = np.array([1.0, 2.0, 3.0, 4.0])
+    ends = np.array([0, 1, 0, 1], bool)
+    nv = np.array([5.0, 0.0, 7.0, 10.0])
+    v = np.array([1.0, 1.0, 2.0, 2.0])
+    G = np.array([1 + 0.5 * 2, 2.0, 3 + 0.5 * (4 + 0.5 * 10), 4 + 0.5 * 10])
+    np.testing.assert_allclose(monte_carlo_advantages(r, v, nv, 0.5, ends), G - v)
+
+
+@grid
+@backends
+def test_trajectory_returns_give_every_step_its_episode_return(shape, backend):
+    r, _, _, ends = make_data(shape, 10)
+    expected = np.empty(shape)
+    for col in range(1 if len(shape) == 1 else shape[1]):
+        rc, ec = (r, ends) if len(shape) == 1 else (r[:, col], ends[:, col])
+        out = expected if len(shape) == 1 else expected[:, col]
+        start = 0
+        for t in range(shape[0]):  # brute force: sum the rewards of each episode
+            if ec[t] or t == shape[0] - 1:
+                out[start : t + 1] = rc[start : t + 1].sum()
+                start = t + 1
+    check_result(trajectory_returns(*to_backend([r, ends], backend)), expected, backend)
+    np.testing.assert_allclose(trajectory_returns([1.0, 2.0, 3.0, 4.0], [0, 1, 0, 1]), [3, 3, 7, 7])
 
 
 def test_n_step_return_hand_example():

@@ -264,7 +264,7 @@ def test_optimal_constant_baseline_formula_and_minimiser():
 
     assert second_moment(b) < min(second_moment(b - 1e-3), second_moment(b + 1e-3))
 
-    per = S.optimal_constant_baseline(scores, f_values, per_component=True)
+    per = S.optimal_constant_baseline(scores, f_values, per_parameter=True)
     assert isinstance(per, np.ndarray) and per.shape == (3,)
     np.testing.assert_allclose(per, (scores**2 * f_values[:, None]).sum(0) / (scores**2).sum(0))
 

@@ -14,7 +14,9 @@ import torch
 def explained_variance(values, targets):
     r"""$1 - \operatorname{Var}[\hat R_t - V_\phi(s_t)] / \operatorname{Var}[\hat R_t]$: 1 for a perfect
     critic, 0 for one that predicts the mean, negative for one worse than that (NaN if the
-    targets do not vary). Chapter 5 defines it under "Actor-critic on CartPole".
+    targets do not vary).
+
+    Book: Chapter 5, section ac-a2c (the critic's diagnostic in "A2C on CartPole").
     """
     values, targets = np.asarray(values, np.float64), np.asarray(targets, np.float64)
     var = np.var(targets)

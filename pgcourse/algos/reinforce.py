@@ -57,25 +57,17 @@ class Config(RunConfig):
     """Hidden layer widths of the policy network."""
 
 
-def episode_ids(episode_ends):
-    """Index of the episode each step belongs to: [0, 0, 1, 1, 1, 2, ...] (time-major (T,))."""
-    ends = np.asarray(episode_ends, dtype=bool)
-    return np.concatenate([[0], np.cumsum(ends[:-1])]).astype(np.int64)
-
-
 def compute_psi(rewards, episode_ends, estimator="reward_to_go", gamma=0.99):
     r"""The weights psi_t of Algorithms 1-3 for a stream of whole episodes, shape (T,).
 
-    ``"return"``: psi_t = R(tau), the whole return of the episode containing t;
-    ``"reward_to_go"``: psi_t = G_t = sum_{t' >= t} r_t' (within the episode);
-    ``"discounted"``: psi_t = sum_{t' >= t} gamma^(t'-t) r_t'.
+    ``"return"``: psi_t = R(tau), the whole return of the episode containing t
+    (:func:`pgcourse.returns.trajectory_returns`); ``"reward_to_go"``: psi_t = G_t =
+    sum_{t' >= t} r_t' (within the episode); ``"discounted"``: psi_t = sum_{t' >= t} gamma^(t'-t) r_t'
+    (both :func:`pgcourse.returns.reward_to_go`).
     """
     rewards = np.asarray(rewards, dtype=np.float64)
     if estimator == "return":
-        G = returns.reward_to_go(rewards, 1.0, episode_ends)
-        ids = episode_ids(episode_ends)
-        starts = np.flatnonzero(np.r_[True, np.diff(ids) > 0])  # first step of each episode
-        return G[starts][ids]  # G_0 of an episode is its return R(tau)
+        return returns.trajectory_returns(rewards, episode_ends)
     if estimator == "reward_to_go":
         return returns.reward_to_go(rewards, 1.0, episode_ends)
     if estimator == "discounted":
