@@ -1,5 +1,6 @@
 """pgcourse.algos.vpg: advantages, solving CartPole-v1 with the defaults, continuous actions."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -23,12 +24,18 @@ def _batch():
     return batch
 
 
-def test_monte_carlo_advantages_are_reward_to_go_minus_value():
+def test_monte_carlo_advantages_bootstrap_after_truncation_only():
+    """Algorithm 5 follows the package's rule: G_t stops after a termination, and after a
+    truncation adds the discounted V(final obs) for the rewards the time limit cut off."""
     batch = _batch()
     adv, targets = vpg.advantages_and_targets(batch, gamma=0.5, lam=None)
-    G = np.array([1 + 0.5 + 0.25, 1 + 0.5, 1.0, 1 + 0.5, 1.0])  # no bootstrap: plain G_t
+    G = np.array([1 + 0.5 + 0.25, 1 + 0.5, 1.0, 1 + 0.5 * (1 + 0.5 * 10), 1 + 0.5 * 10])
     np.testing.assert_allclose(targets, G)
     np.testing.assert_allclose(adv, G - batch.values)
+    # lam = 1 (GAE) telescopes to the same Monte Carlo advantage, since next_values[t] = values[t+1]
+    # inside the episodes of this batch, as for one critic
+    np.testing.assert_allclose(vpg.advantages_and_targets(batch, 0.5, lam=None)[0],
+                               vpg.advantages_and_targets(batch, 0.5, lam=1.0)[0])
 
 
 def test_gae_advantages_bootstrap_after_truncation_only():
@@ -41,6 +48,48 @@ def test_gae_advantages_bootstrap_after_truncation_only():
     adv, _ = vpg.advantages_and_targets(batch, gamma=0.5, lam=0.0)
     np.testing.assert_allclose(adv, returns.td_residuals(batch.rewards, batch.values,
                                                          batch.next_values, 0.5))
+
+
+class Clock(gym.Env):
+    """Observation t / 10 at step t, reward 1; only the time limit of 5 steps ends an episode."""
+
+    observation_space = gym.spaces.Box(0.0, 10.0, shape=(1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.0], dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.array([self.t / 10], dtype=np.float32), 1.0, False, False, {}
+
+
+gym.register("test/VpgClock-v0", entry_point=Clock, max_episode_steps=5)
+
+
+def test_monte_carlo_training_bootstraps_at_the_time_limit(monkeypatch):
+    """The targets vpg fits (lam=None) end every truncated episode with gamma * V(final obs)."""
+    fits = []
+
+    class RecordedBaseline(vpg.ValueBaseline):
+        def fit(self, obs, targets):
+            with torch.no_grad():
+                v_final = self.net(torch.tensor([[0.5]])).item()  # the critic that made the batch
+            fits.append((np.asarray(targets), v_final))
+            return super().fit(obs, targets)
+
+    monkeypatch.setattr(vpg, "ValueBaseline", RecordedBaseline)
+    gamma = 0.9
+    config = vpg.Config(total_steps=30, episodes_per_batch=2, num_envs=2, gamma=gamma, lam=None)
+    vpg.train("test/VpgClock-v0", config, seed=0)
+    assert len(fits) == 3
+    k = np.arange(5)
+    for targets, v_final in fits:
+        assert abs(v_final) > 1e-3  # so that 0 and V(final obs) are told apart
+        G = (1 - gamma ** (5 - k)) / (1 - gamma) + gamma ** (5 - k) * v_final
+        np.testing.assert_allclose(targets, np.tile(G, 2), rtol=1e-5)
 
 
 # With its defaults VPG first reaches a 20-episode deterministic evaluation of 475 on seeds 0-19

@@ -6,7 +6,8 @@ Pseudocode (one iteration = one policy step)::
     while fewer than total_steps environment steps have been taken:
         run pi_theta for m whole episodes (num_envs copies in parallel)
         for every step t:
-            G_t   = sum_{t' >= t} gamma^(t'-t) r_t'                 (reward-to-go, Monte Carlo)
+            G_t   = sum_{t' >= t} gamma^(t'-t) r_t'                 (reward-to-go, Monte Carlo;
+                    + gamma^(k) V_phi(final obs) if a time limit cut the episode k steps on)
             A_t   = G_t - V_phi(s_t)                                (lam = None: Algorithm 5)
               or  A_t = sum_l (gamma lam)^l delta_{t+l},            (lam given: GAE)
                   delta_t = r_t + gamma V_phi(s_{t+1}) - V_phi(s_t),  target_t = A_t + V_phi(s_t)
@@ -18,11 +19,13 @@ Pseudocode (one iteration = one policy step)::
 The advantages are computed with the value function fitted on *earlier* batches and refitted
 only afterwards, so the baseline of a step never depends on that step's own action: the
 estimate stays unbiased for lam = None. With ``lam`` set, V_phi(s_{t+1}) enters the advantage and
-the estimate is biased unless V_phi is exact (Chapter 6); V(final observation) is used after a
-time-limit truncation and 0 after a termination.
+the estimate is biased unless V_phi is exact (Chapter 6). Both follow the package's rule for the
+end of an episode: V(final observation) after a time-limit truncation (the state still had a
+future, which the time limit cut off), 0 after a termination.
 
 Sutton and Barto (2018, Sections 13.4-13.5) call the lam = None version REINFORCE with
-baseline and do not count it as actor-critic: its value function never bootstraps.
+baseline and do not count it as actor-critic: apart from that stand-in for the rewards a time
+limit cut off, its value function never bootstraps.
 """
 
 import dataclasses
@@ -69,13 +72,16 @@ class Config(RunConfig):
 def advantages_and_targets(batch, gamma, lam=None):
     """A_t and the value targets for a batch of whole episodes with ``values``/``next_values`` set.
 
-    ``lam=None``: targets G_t (reward-to-go within each episode), A_t = G_t - V(s_t).
-    ``lam`` a number: A_t = GAE(gamma, lam), targets A_t + V(s_t) (the lambda-returns).
+    ``lam=None``: A_t = G_t - V(s_t) (Algorithm 5, :func:`pgcourse.returns.monte_carlo_advantages`).
+    ``lam`` a number: A_t = GAE(gamma, lam). Either way the targets are A_t + V(s_t) (G_t, or the
+    lambda-returns), and an episode cut off by the time limit bootstraps from V(final observation)
+    while a terminated one does not (``batch.next_values`` is 0 there).
     """
     if lam is None:
-        G = returns.reward_to_go(batch.rewards, gamma, batch.episode_ends)
-        return G - batch.values, G
-    A = returns.gae(batch.rewards, batch.values, batch.next_values, gamma, lam, batch.episode_ends)
+        A = returns.monte_carlo_advantages(batch.rewards, batch.values, batch.next_values, gamma,
+                                           batch.episode_ends)
+    else:
+        A = returns.gae(batch.rewards, batch.values, batch.next_values, gamma, lam, batch.episode_ends)
     return A, A + batch.values
 
 
