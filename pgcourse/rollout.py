@@ -214,14 +214,30 @@ class Collector:
 
 
 def _add_values(batch, value_fn):
-    """Fill ``values`` and ``next_values`` with one batched pass of the value function."""
-    if value_fn is None:
+    """Fill ``values`` and ``next_values`` with one batched pass of the value function.
+
+    Inside an episode ``next_obs[t]`` is ``obs[t + 1]``, so V(s_{t+1}) is the next step's V(s_t)
+    and is not computed twice. Only two kinds of next observation are not the next step's: the
+    final observation where an episode ended at t (the next step starts a new episode), and
+    those of the last step. They get their own values, except after a termination, where the
+    next value is 0 whatever the critic says.
+    """
+    if value_fn is None or batch.num_steps == 0:
         return batch
+    shape = batch.rewards.shape
+    own = batch.episode_ends.copy()
+    own[-1] = True
+    own &= ~batch.terminated  # next observations that need a value of their own
+    obs = batch.obs.reshape(batch.num_steps, *batch.obs.shape[len(shape):])  # one row per step
     with torch.no_grad():
-        both = np.concatenate([batch.obs, batch.next_obs])
-        v = value_fn(torch.as_tensor(both, dtype=torch.float32)).numpy().reshape(2, *batch.rewards.shape)
-    batch.values = v[0]
-    batch.next_values = np.where(batch.terminated, 0.0, v[1]).astype(v.dtype)
+        inputs = np.concatenate([obs, batch.next_obs[own]])
+        v = value_fn(torch.as_tensor(inputs, dtype=torch.float32)).numpy()
+    batch.values = v[: batch.num_steps].reshape(shape)
+    next_values = np.zeros_like(batch.values)
+    next_values[:-1] = batch.values[1:]  # V(s_{t+1}) = V(obs[t + 1]) inside an episode
+    next_values[own] = v[batch.num_steps :]  # V(final observation) after a truncation; last step
+    next_values[batch.terminated] = 0.0
+    batch.next_values = next_values
     return batch
 
 

@@ -99,10 +99,29 @@ def test_episodes_are_whole_and_unbiased_by_length():
     ]
 
 
-def test_next_values_bootstrap_after_truncation_only():
+class CountingCritic(ValueMLP):
+    """A critic that counts the observations it is evaluated on."""
+
+    evaluated = 0
+
+    def forward(self, obs):
+        self.evaluated += len(obs)
+        return super().forward(obs)
+
+
+@pytest.mark.parametrize("layout", ["segment", "episodes"])
+def test_next_values_bootstrap_after_truncation_only(layout):
     torch.manual_seed(0)
-    critic = ValueMLP(2, (8,))
-    batch = Collector(counting_envs(2), seed=0).segment(policy(), n_steps=12, value_fn=critic)
+    critic = CountingCritic(2, (8,))
+    collector = Collector(counting_envs(2), seed=0)
+    if layout == "segment":
+        collector.segment(policy(), n_steps=5)  # start the next segment inside episodes
+        batch = collector.segment(policy(), n_steps=12, value_fn=critic)
+    else:
+        batch = collector.episodes(policy(), n_episodes=6, value_fn=critic)
+    own = int((batch.truncated & ~batch.terminated).sum() + (~batch.episode_ends[-1]).sum())
+    # one value per step, plus the final observations of truncated episodes and the open ends
+    assert critic.evaluated == batch.num_steps + own
     with torch.no_grad():
         v_next = critic(torch.as_tensor(batch.next_obs)).numpy()
         v = critic(torch.as_tensor(batch.obs)).numpy()
@@ -110,6 +129,7 @@ def test_next_values_bootstrap_after_truncation_only():
     np.testing.assert_array_equal(batch.next_values[batch.terminated], 0.0)
     np.testing.assert_allclose(batch.next_values[~batch.terminated], v_next[~batch.terminated], rtol=1e-6)
     assert batch.truncated.any() and (batch.next_values[batch.truncated] != 0).all()
+    assert batch.terminated.any() and (~batch.episode_ends).any()
 
 
 def test_cartpole_vector_env_matches_its_statistics():

@@ -105,8 +105,9 @@ def test_vpg_defaults_solve_cartpole():
         assert column in history.columns
 
 
-# The Monte Carlo variant (A_t = G_t - V(s_t), lam=None) goes from a mean return of 14-31 in its
-# first three batches to 76-368 in its last five after 15k steps, on seeds 0-19.
+# The Monte Carlo variant (A_t = G_t - V(s_t), lam=None, bootstrapping at the time limit) goes from
+# a mean return of 14-31 in its first three batches to 76-363 in its last five after 15k steps, on
+# seeds 0-19.
 def test_monte_carlo_baseline_variant_learns():
     _, history = vpg.train("CartPole-v1", vpg.Config(total_steps=15_000, lam=None), seed=1)
     first, last = history["mean_return"].iloc[:3].mean(), history["mean_return"].iloc[-5:].mean()
