@@ -30,6 +30,7 @@ grade: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/rollout.py
+	$(BIN)/python benchmarks/scores.py
 	$(BIN)/python benchmarks/cartpole_solve.py vpg
 	$(BIN)/python benchmarks/cartpole_solve.py a2c
 	$(BIN)/python benchmarks/grading.py

@@ -28,10 +28,11 @@ g^(i) = sum_t grad_theta log pi_theta(a_t | s_t) psi_t, for one or several choic
 
 import numpy as np
 import torch
-from torch.func import functional_call, grad, vmap
+from torch.func import functional_call
 
 from pgcourse.policies import ValueMLP
 from pgcourse.score import optimal_constant_baseline  # the one implementation (Chapters 2 and 4)
+from pgcourse.score import per_sample_scores
 
 __all__ = [
     "constant_baseline",
@@ -133,18 +134,19 @@ def step_scores(policy, obs, actions):
 
     Book: Chapter 2, section score-autodiff (the score of a network policy, by autodiff).
 
-    The parameters are concatenated in the order of ``policy.named_parameters()``. Computed for all
-    steps at once with ``torch.func`` (a vectorised map of the gradient of one log-probability).
+    :func:`pgcourse.score.per_sample_scores` with the module's parameters as theta, the actions
+    as samples and the observations as their inputs; the parameters are concatenated in the
+    order of ``policy.named_parameters()``.
     """
-    params = {k: v.detach() for k, v in policy.named_parameters()}
+    params = dict(policy.named_parameters())
     obs = torch.as_tensor(_numpy(obs), dtype=torch.float32)
     actions = torch.as_tensor(_numpy(actions))
 
-    def log_prob(p, s, a):
-        return functional_call(policy, p, (s.unsqueeze(0),)).log_prob(a.unsqueeze(0)).squeeze(0)
+    def dist_fn(p, s):  # pi_theta(. | s) for one state, as a batch of one (as the policy expects)
+        return functional_call(policy, p, (s.unsqueeze(0),))
 
-    per_param = vmap(grad(log_prob), in_dims=(None, 0, 0))(params, obs, actions)
-    return torch.cat([per_param[k].reshape(len(obs), -1) for k in params], dim=1)
+    scores = per_sample_scores(dist_fn, params, actions, inputs=obs)
+    return torch.cat([scores[k].reshape(len(obs), -1) for k in params], dim=1)
 
 
 def episode_gradients(policy, obs, actions, episode_ends, psi, chunk=2048):

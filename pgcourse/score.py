@@ -52,6 +52,7 @@ from typing import Callable
 import numpy as np
 import torch
 from torch.distributions import Distribution
+from torch.func import grad, vmap
 
 __all__ = [
     "sample",
@@ -110,43 +111,41 @@ def sample(
         return dist.sample((n_samples,))
 
 
-def per_sample_scores(dist_fn: DistFn, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+def per_sample_scores(dist_fn: Callable, theta, x: torch.Tensor, inputs: torch.Tensor | None = None):
     r"""The scores g_i = grad_theta log p_theta(x_i) of n given samples, shape ``(n,) + theta.shape``.
 
-    Book: Chapter 2, section score-derivation-integral (for a parameter tensor theta; a network
-    policy's per-step scores, with one observation per sample, are
-    :func:`pgcourse.baselines.step_scores`).
+    Book: Chapter 2, section score-derivation-integral (the score); Chapter 2, section
+    score-autodiff (by autodiff, for a network policy).
+
+    ``x`` stacks the n samples along its first axis. Without ``inputs`` they share one
+    distribution ``dist_fn(theta)``, and a sample, of shape ``batch_shape + event_shape``, is one
+    draw (its log-probability is summed over ``batch_shape``). With ``inputs`` (n rows), sample i
+    has its own distribution ``dist_fn(theta, inputs[i])``: for a policy, x_i = a_i and
+    inputs[i] = s_i give g_i = grad_theta log pi_theta(a_i | s_i)
+    (:func:`pgcourse.baselines.step_scores` calls this for a torch module). ``theta`` is a tensor,
+    or a dict of named tensors such as a module's parameters; the scores then come as a dict of
+    the same names, each with a leading axis of n.
 
     Stacked, the scores are the n x d Jacobian G of the n log-probabilities with respect to theta.
-    A backward pass gives a vector-Jacobian product G^T v: a weighted sum of the rows, not the
-    rows themselves (that would take n passes). The "double backward" trick gets the d columns
-    instead: u(v) = G^T v is linear in a dummy vector v, so differentiating u . e_k with respect
-    to v gives the k-th column G e_k. That is d + 1 backward passes however large n is, with
-    nothing beyond ``torch.autograd.grad``. (Forward-mode autodiff or ``torch.func`` would give
-    the columns directly, but both load torch's compiler stack, which on import replaces
-    functions such as ``torch.manual_seed`` with wrapped versions.)
+    A backward pass gives a vector-Jacobian product G^T v, a weighted sum of the rows, not the rows
+    themselves (that would take n passes). ``torch.func.grad`` turns one sample's log-probability
+    into its score, and ``torch.func.vmap`` maps that over the n samples with batched tensor
+    operations, so all n rows come out of one vectorised pass. (The first call in a process
+    loads torch's compiler stack, which takes a few seconds.)
     """
-    theta = torch.as_tensor(theta).detach().clone().requires_grad_(True)
-    log_p = dist_fn(theta).log_prob(torch.as_tensor(x).detach())
-    log_p = log_p.reshape(log_p.shape[0], -1).sum(dim=1)  # a sample is one draw: sum over batch dims
-    n = log_p.shape[0]
-    no_scores = torch.zeros((n,) + theta.shape, dtype=log_p.dtype)
-    if not log_p.requires_grad:  # p_theta does not depend on theta at all
-        return no_scores
-    v = torch.zeros_like(log_p, requires_grad=True)
-    (vjp,) = torch.autograd.grad(log_p, theta, grad_outputs=v, create_graph=True, allow_unused=True)
-    if vjp is None:  # log p depends on something else, but not on theta
-        return no_scores
-    if not vjp.requires_grad:
-        raise RuntimeError(f"{type(dist_fn(theta)).__name__}.log_prob cannot be differentiated twice, "
-                           "which per_sample_scores needs")
-    columns = []
-    for k in range(theta.numel()):
-        e_k = torch.zeros(theta.numel(), dtype=vjp.dtype)
-        e_k[k] = 1.0
-        (column,) = torch.autograd.grad(vjp, v, grad_outputs=e_k.reshape(theta.shape), retain_graph=True, allow_unused=True)
-        columns.append(torch.zeros_like(log_p) if column is None else column)
-    return torch.stack(columns, dim=1).reshape((n,) + theta.shape).detach()
+    detach = lambda t: torch.as_tensor(t).detach()  # noqa: E731
+    theta = {k: detach(v) for k, v in theta.items()} if isinstance(theta, dict) else detach(theta)
+    x = detach(x)
+
+    def log_p(theta, x_i, *input_i):  # one sample is one draw: sum over the batch dimensions
+        return dist_fn(theta, *input_i).log_prob(x_i).sum()
+
+    if inputs is None:
+        # one ordinary pass first: inside vmap, the check of torch.distributions that every x_i
+        # is in the support would fail with an unhelpful message instead of its own
+        dist_fn(theta).log_prob(x)
+        return vmap(grad(log_p), in_dims=(None, 0))(theta, x)
+    return vmap(grad(log_p), in_dims=(None, 0, 0))(theta, x, detach(inputs))
 
 
 # --------------------------------------------------------------------------------------------

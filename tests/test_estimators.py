@@ -89,6 +89,19 @@ def test_the_estimators_name_where_the_book_derives_them():
         assert REFERENCES[name], f"{name} does not say where the book derives it"
 
 
+def test_step_scores_are_computed_by_per_sample_scores():
+    import torch
+
+    from pgcourse import baselines, checks, score
+    from pgcourse.policies import CategoricalMLP
+
+    policy = CategoricalMLP(4, 2, hidden=(8,))
+    entered = []
+    with checks._watch_calls({score.per_sample_scores.__code__}, entered):
+        baselines.step_scores(policy, torch.zeros(3, 4), torch.tensor([0, 1, 1]))
+    assert entered, "baselines.step_scores has its own copy of the per-sample score"
+
+
 def test_no_second_copy_of_an_estimator():
     from pgcourse import baselines, score
     from pgcourse.algos import a2c, onpolicy, vpg

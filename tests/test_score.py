@@ -12,7 +12,10 @@ import pytest
 import torch
 from torch.distributions import Bernoulli, Categorical, Independent, Normal, Poisson
 
+from torch.func import functional_call
+
 from pgcourse import score as S
+from pgcourse.policies import GaussianMLP
 
 @pytest.fixture(autouse=True)
 def one_thread():
@@ -177,6 +180,26 @@ def test_per_sample_scores_are_zero_when_p_does_not_depend_on_theta():
     theta = torch.tensor([0.3, -0.2], dtype=torch.float64)
     scores = S.per_sample_scores(dist_fn, theta, S.sample(dist_fn(theta), 5, seed=0))
     assert torch.equal(scores, torch.zeros(5, 2, dtype=torch.float64))
+
+
+def test_per_sample_scores_of_a_policy_give_each_sample_its_own_state():
+    # theta a module's named parameters, sample i = a_i drawn from pi_theta(. | s_i)
+    torch.manual_seed(0)
+    policy = GaussianMLP(3, 2, hidden=(5,))
+    obs = torch.randn(4, 3)
+    actions = policy(obs).sample()
+    params = dict(policy.named_parameters())
+    scores = S.per_sample_scores(lambda p, s: functional_call(policy, p, (s,)), params, actions, inputs=obs)
+    assert set(scores) == set(params)
+    for i in range(4):
+        grads = torch.autograd.grad(policy(obs[i]).log_prob(actions[i]), list(params.values()))
+        for name, g in zip(params, grads):
+            torch.testing.assert_close(scores[name][i], g)
+
+
+def test_per_sample_scores_report_samples_outside_the_support():
+    with pytest.raises(ValueError, match="support"):
+        S.per_sample_scores(lambda t: Categorical(logits=t), torch.zeros(3), torch.tensor([0, 1, 5]))
 
 
 def test_surrogate_gradient_is_the_estimator():
