@@ -9,9 +9,9 @@ rollouts use because it is several times faster per step; any policy without it 
 ==============================  =========================================================
 class                           pi_theta(a | s)
 ==============================  =========================================================
-``BernoulliLogistic``           a ~ Bernoulli(sigmoid(theta^T phi(s)))
-``LinearSoftmax``               pi(a|s) proportional to exp(theta^T phi(s, a))
-``LinearGaussian``              a ~ N(theta^T phi(s), sigma^2 I), sigma fixed
+``BernoulliLogistic``           a ~ Bernoulli(sigmoid(theta^T x(s)))
+``LinearSoftmax``               pi(a|s) proportional to exp(theta^T x(s, a))
+``LinearGaussian``              a ~ N(theta^T x(s), sigma^2 I), sigma fixed
 ``CategoricalMLP``              softmax of the logits of a multilayer perceptron
 ``GaussianMLP``                 N(mu_theta(s), diag(sigma^2)), log sigma learned, state-free
 ``DeterministicMLP``            a = action_scale * tanh(mlp(s))
@@ -50,7 +50,7 @@ def _as_tensor(obs):
 
 
 class BernoulliLogistic(nn.Module):
-    """pi(a=1 | s) = sigmoid(theta^T phi(s)) for a binary action; ``obs`` is phi(s)."""
+    """pi(a=1 | s) = sigmoid(theta^T x(s)) for a binary action; ``obs`` is x(s)."""
 
     def __init__(self, n_features):
         super().__init__()
@@ -61,9 +61,9 @@ class BernoulliLogistic(nn.Module):
 
 
 class LinearSoftmax(nn.Module):
-    """pi(a | s) = exp(theta^T phi(s, a)) / sum_b exp(theta^T phi(s, b)).
+    """pi(a | s) = exp(theta^T x(s, a)) / sum_b exp(theta^T x(s, b)).
 
-    ``features`` is phi(s, .), a tensor of shape (..., n_actions, n_features).
+    ``features`` is x(s, .), a tensor of shape (..., n_actions, n_features).
     """
 
     def __init__(self, n_features, n_actions):
@@ -76,7 +76,7 @@ class LinearSoftmax(nn.Module):
 
 
 class LinearGaussian(nn.Module):
-    """a ~ N(theta^T phi(s), sigma^2 I) with a fixed standard deviation ``std``; ``obs`` is phi(s)."""
+    """a ~ N(theta^T x(s), sigma^2 I) with a fixed standard deviation ``std``; ``obs`` is x(s)."""
 
     def __init__(self, obs_dim, act_dim, std=1.0):
         super().__init__()

@@ -407,42 +407,42 @@ def _out(x: torch.Tensor, return_numpy: bool, dtype: torch.dtype):
 
 
 def softmax_score(theta, features, action):
-    r"""Score of a softmax policy over features, grad_theta log pi_theta(a|s) = phi(s,a) - E_pi[phi(s,.)].
+    r"""Score of a softmax policy over features, grad_theta log pi_theta(a|s) = x(s,a) - E_pi[x(s,.)].
 
-    pi_theta(a|s) = exp(theta^T phi(s,a)) / sum_a' exp(theta^T phi(s,a')).
+    pi_theta(a|s) = exp(theta^T x(s,a)) / sum_a' exp(theta^T x(s,a')).
 
-    theta : (d,).  features : phi(s, .) for every action, shape ``(..., n_actions, d)``.
+    theta : (d,).  features : x(s, .) for every action, shape ``(..., n_actions, d)``.
     action : integer actions, shape ``(...)``.  Returns the scores, shape ``(..., d)``.
     Numpy in -> numpy out, torch in -> torch out. Computed in closed form, without autograd.
     """
-    (theta, phi, action), return_numpy, dtype = _to_torch(theta, features, action)
-    theta, phi = theta.double(), phi.double()
-    logits = phi @ theta  # (..., n_actions)
+    (theta, x, action), return_numpy, dtype = _to_torch(theta, features, action)
+    theta, x = theta.double(), x.double()
+    logits = x @ theta  # (..., n_actions)
     pi = torch.softmax(logits, dim=-1)  # stable: softmax subtracts the max logit
-    expected_phi = (pi.unsqueeze(-1) * phi).sum(dim=-2)  # E_pi[phi(s, .)], (..., d)
-    index = action.long()[..., None, None].expand(*action.shape, 1, phi.shape[-1])
-    phi_taken = phi.gather(-2, index).squeeze(-2)  # phi(s, a), (..., d)
-    return _out(phi_taken - expected_phi, return_numpy, dtype)
+    expected_x = (pi.unsqueeze(-1) * x).sum(dim=-2)  # E_pi[x(s, .)], (..., d)
+    index = action.long()[..., None, None].expand(*action.shape, 1, x.shape[-1])
+    x_taken = x.gather(-2, index).squeeze(-2)  # x(s, a), (..., d)
+    return _out(x_taken - expected_x, return_numpy, dtype)
 
 
 def gaussian_score(mean_params, features, action, sigma):
-    r"""Score of a Gaussian policy with linear mean, grad_theta log pi = (a - mu(s)) phi(s) / sigma^2.
+    r"""Score of a Gaussian policy with linear mean, grad_theta log pi = (a - mu(s)) x(s) / sigma^2.
 
-    pi_theta(a|s) = N(a; mu(s), sigma^2) with mu(s) = phi(s)^T theta and a fixed sigma.
+    pi_theta(a|s) = N(a; mu(s), sigma^2) with mu(s) = x(s)^T theta and a fixed sigma.
 
     Scalar actions: theta (d,), features (..., d), action (...) -> scores (..., d).
-    Vector actions (diagonal Gaussian, mu(s) = phi(s)^T theta with theta (d, k)): features
+    Vector actions (diagonal Gaussian, mu(s) = x(s)^T theta with theta (d, k)): features
     (..., d), action (..., k), sigma a number or (k,) -> scores (..., d, k), entry [j, i] =
-    (a_i - mu_i(s)) phi_j(s) / sigma_i^2.
+    (a_i - mu_i(s)) x_j(s) / sigma_i^2.
     Numpy in -> numpy out, torch in -> torch out. Computed in closed form, without autograd.
     """
-    (theta, phi, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
-    theta, phi, action, sigma = theta.double(), phi.double(), action.double(), sigma.double()
-    mu = phi @ theta  # (...) or (..., k)
+    (theta, x, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
+    theta, x, action, sigma = theta.double(), x.double(), action.double(), sigma.double()
+    mu = x @ theta  # (...) or (..., k)
     if theta.dim() == 1:
-        score = ((action - mu) / sigma**2).unsqueeze(-1) * phi
+        score = ((action - mu) / sigma**2).unsqueeze(-1) * x
     else:
-        score = phi.unsqueeze(-1) * ((action - mu) / sigma**2).unsqueeze(-2)
+        score = x.unsqueeze(-1) * ((action - mu) / sigma**2).unsqueeze(-2)
     return _out(score, return_numpy, dtype)
 
 
@@ -452,19 +452,19 @@ def gaussian_log_std_score(mean_params, features, action, sigma):
     Shapes as in :func:`gaussian_score`; the result has the shape of ``action`` (one entry per
     action dimension, for a state-independent log-std per dimension).
     """
-    (theta, phi, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
-    mu = phi.double() @ theta.double()
+    (theta, x, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
+    mu = x.double() @ theta.double()
     score = (action.double() - mu) ** 2 / sigma.double() ** 2 - 1.0
     return _out(score, return_numpy, dtype)
 
 
 def bernoulli_logistic_score(theta, features, action):
-    r"""Score of a logistic Bernoulli policy, grad_theta log pi = (a - sigmoid(theta^T phi(s))) phi(s).
+    r"""Score of a logistic Bernoulli policy, grad_theta log pi = (a - sigmoid(theta^T x(s))) x(s).
 
-    pi_theta(a=1|s) = sigmoid(theta^T phi(s)).  theta (d,), features (..., d), action in {0, 1}
+    pi_theta(a=1|s) = sigmoid(theta^T x(s)).  theta (d,), features (..., d), action in {0, 1}
     with shape (...).  Returns (..., d). Numpy in -> numpy out, torch in -> torch out.
     """
-    (theta, phi, action), return_numpy, dtype = _to_torch(theta, features, action)
-    phi = phi.double()
-    p = torch.sigmoid(phi @ theta.double())
-    return _out((action.double() - p).unsqueeze(-1) * phi, return_numpy, dtype)
+    (theta, x, action), return_numpy, dtype = _to_torch(theta, features, action)
+    x = x.double()
+    p = torch.sigmoid(x @ theta.double())
+    return _out((action.double() - p).unsqueeze(-1) * x, return_numpy, dtype)
