@@ -1,13 +1,20 @@
 # Table of contents (jupyter-book format). Chapters in lecture order.
+# The chapters after the introduction are numbered in the navigation, continuing across parts
+# (html.use_multitoc_numbering in _config.yml); the introduction is Chapter 0 of the text and
+# stays unnumbered, so that "Chapter 5" in the prose is "5." in the sidebar.
 format: jb-book
 root: intro
-chapters:
-  - file: book/00-intro
-  - file: book/01-dps
-  - file: book/02-score-function
-  - file: book/03-reinforce
-  - file: book/04-baselines
-  - file: book/05-actor-critic
-  - file: book/06-gae
-  - file: book/07-reward-shaping
-  - file: book/bibliography
+parts:
+  - chapters:
+      - file: book/00-intro
+  - numbered: true
+    chapters:
+      - file: book/01-dps
+      - file: book/02-score-function
+      - file: book/03-reinforce
+      - file: book/04-baselines
+      - file: book/05-actor-critic
+      - file: book/06-gae
+      - file: book/07-reward-shaping
+  - chapters:
+      - file: book/bibliography
