@@ -57,9 +57,11 @@ def assert_close(actual, expected, name, rtol=1e-5, atol=1e-8):
     bad = ~np.isclose(a, e.astype(np.float64), rtol=rtol, atol=atol)
     if bad.any():
         worst = np.max(np.abs(a - e)[bad])
+        negated = np.allclose(a, -e.astype(np.float64), rtol=rtol, atol=atol)
+        hint = ("It is the negative of what it should be: check the sign." if negated
+                else "Check your formula against the definition.")
         raise AssertionError(
-            f"{name} is wrong in {bad.sum()} of {bad.size} entries "
-            f"(largest absolute error {worst:.3g}). Check your formula against the definition."
+            f"{name} is wrong in {bad.sum()} of {bad.size} entries (largest absolute error {worst:.3g}). {hint}"
         )
 
 
@@ -72,6 +74,33 @@ def gradient_check(f, grad_f, x, eps=1e-6, rtol=1e-4, atol=1e-6, name="gradient"
         step[i] = eps
         numeric[i] = (f(x + step) - f(x - step)) / (2 * eps)
     assert_close(grad_f(x), numeric, name, rtol=rtol, atol=atol)
+
+
+@contextlib.contextmanager
+def case(description):
+    """Label the checks inside as the hidden test of one case, described in words.
+
+    Any failure inside becomes an ``AssertionError`` whose first line (all the feedback shows)
+    starts with ``hidden test, <description>:``, followed by the check's own message, or by the
+    name and message of the error the student's code raised.  The test's source and expected
+    values are never part of it::
+
+        with checks.case("an unfinished last episode"):
+            checks.assert_close(reward_to_go(r, 0.9, ends), expected, "reward_to_go")
+    """
+    try:
+        yield
+    except AssertionError as err:
+        raise AssertionError(f"hidden test, {description}: {_one_line(err)}") from None
+    except Exception as err:  # noqa: BLE001 - the student's code may raise anything
+        raise AssertionError(
+            f"hidden test, {description}: your code raised {type(err).__name__}: {_one_line(err)}"
+        ) from None
+
+
+def _one_line(err):
+    text = " ".join(str(err).split())
+    return text or "a check failed"
 
 
 # --- is it the student's own code? -------------------------------------------------------------

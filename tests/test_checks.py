@@ -72,3 +72,28 @@ def test_gradient_check():
     checks.gradient_check(lambda x: (x**2).sum(), lambda x: 2 * x, np.array([1.0, -2.0]))
     with pytest.raises(AssertionError):
         checks.gradient_check(lambda x: (x**2).sum(), lambda x: x, np.array([1.0, -2.0]))
+
+
+def test_case_labels_a_hidden_failure_in_words_on_its_first_line():
+    with pytest.raises(AssertionError) as info:
+        with checks.case("an unfinished last episode"):
+            checks.assert_close(np.array([1.0, 2.0]), np.array([1.0, 123.456]), "G")
+    message = str(info.value)
+    assert message.startswith("hidden test, an unfinished last episode: G is wrong in 1 of 2 entries")
+    assert "\n" not in message and "123" not in message
+
+
+def test_case_turns_an_error_of_the_student_code_into_a_labelled_failure():
+    with pytest.raises(AssertionError, match=r"^hidden test, a \(T, N\) batch: your code raised IndexError: too far$"):
+        with checks.case("a (T, N) batch"):
+            raise IndexError("too\nfar")
+    with checks.case("nothing wrong"):  # a passing case is silent
+        checks.assert_close(1.0, 1.0, "x")
+
+
+def test_assert_close_says_check_the_sign_for_a_negated_result():
+    with pytest.raises(AssertionError, match="check the sign"):
+        checks.assert_close(np.array([1.0, -2.0]), np.array([-1.0, 2.0]), "g")
+    with pytest.raises(AssertionError) as info:
+        checks.assert_close(np.array([1.0, 2.0]), np.array([-1.0, 3.0]), "g")
+    assert "sign" not in str(info.value)
