@@ -82,7 +82,7 @@ MUTANTS = {
          "the tests pass float arrays, for which np.asarray is a no-op"),
         ("train_cem", "for _ in range(10):", "for _ in range(1):", "one iteration only"),
         ("train_cem", "mu, sigma = np.zeros(5), np.ones(5)", "mu, sigma = np.zeros(5), np.full(5, 0.01)",
-         "tiny initial sigma"),
+         "tiny initial sigma", "the student chooses sigma; the extra noise 0.1 widens it to 0.3 after one iteration"),
     ],
     "02-score-function": [
         ("sf_gradient", "- baseline).detach()", ").detach()", "baseline ignored"),
@@ -254,6 +254,29 @@ MUTANTS = {
 }
 
 
+# Correct implementations written differently from the solution: every one must pass all tests.
+ALTERNATIVES = {
+    "01-dps": [
+        ("cem_update", "eps = rng.standard_normal((n_samples, mu.size))\n    thetas = mu + sigma * eps",
+         "thetas = rng.normal(mu, sigma, size=(mu.size, n_samples)[::-1])", "rng.normal(mu, sigma)"),
+        ("cem_update", "eps = rng.standard_normal((n_samples, mu.size))\n    thetas = mu + sigma * eps",
+         "thetas = mu + sigma * rng.standard_normal((mu.size, n_samples)).T", "noise drawn column by column"),
+        ("es_gradient", "z = rng.standard_normal((n_pairs, theta.size))",
+         "z = np.array([rng.normal(0.0, 1.0, size=theta.size) for _ in range(n_pairs)])[::-1]",
+         "z drawn in a loop, pairs in another order"),
+    ],
+    "02-score-function": [
+        ("sf_gradient", "    (grad,) = torch.autograd.grad((weights * log_probs).mean(), theta)\n    return grad",
+         "    (weights * log_probs).mean().backward()\n    return theta.grad", "backward() on a copy of theta"),
+    ],
+    "03-reinforce": [
+        ("surrogate_loss", "-(log_probs * psi.detach()).mean()",
+         "-torch.dot(log_probs.reshape(-1), psi.detach().reshape(-1).to(log_probs.dtype)) / log_probs.numel()",
+         "a dot product"),
+    ],
+}
+
+
 def notebook_path(solutions, name):
     (path,) = sorted((Path(solutions) / name).glob("*.ipynb"))
     return path
@@ -352,7 +375,8 @@ def main(argv=None):
     parser.add_argument("--solutions", default=ROOT / "solutions", help="the solutions folder to mutate")
     parser.add_argument("--timeout", type=float, default=300, help="seconds before a mutant counts as hanging")
     parser.add_argument("-v", "--verbose", action="store_true", help="print every mutant's verdict")
-    parser.add_argument("--baseline", action="store_true", help="also run the unmutated notebook first")
+    parser.add_argument("--baseline", action="store_true", help="also run the unmutated notebook and the "
+                        "alternative correct implementations first (each must pass)")
     args = parser.parse_args(argv)
 
     import torch  # imported once here, shared by every forked child
@@ -367,6 +391,12 @@ def main(argv=None):
             verdict, cell, line = run_isolated(code_cells(notebook_path(args.solutions, name)),
                                                notebook_path(args.solutions, name).parent, args.timeout)
             print(f"  unmutated notebook: {'passes' if verdict == 'survived' else 'FAILS ' + cell + ': ' + line}")
+            cells = code_cells(notebook_path(args.solutions, name))
+            for alternative in ALTERNATIVES.get(name, []):
+                verdict, cell, line = run_isolated(mutate(cells, alternative), notebook_path(args.solutions, name).parent,
+                                                   args.timeout)
+                print(f"  correct alternative, {alternative[3]}: "
+                      + ("passes" if verdict == "survived" else f"FAILS {cell}: {line}"), flush=True)
         start = time.perf_counter()
         rows = sweep(name, args.solutions, args.timeout, args.verbose)
         ran = [r for r in rows if r[1] != "broken"]
