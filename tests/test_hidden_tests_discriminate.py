@@ -1,0 +1,65 @@
+"""The tests of the assignments catch the mistakes they were written for, and accept correct variants.
+
+A fast subset of ``benchmarks/mutation.py`` (which runs every mutant of every assignment and
+prints the kill rates): the mistakes that once slipped through, each of which must now fail a
+test cell, and correct implementations written differently from the solution, which must pass.
+"""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("mutation", ROOT / "benchmarks" / "mutation.py")
+mutation = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(mutation)
+
+# (assignment, what the mistake is): each must be killed by a hidden test, which says so
+ONCE_SURVIVED = [
+    ("01-dps", "elite count floored"),
+    ("02-score-function", "backward() instead of autograd.grad, f not detached"),
+    ("02-score-function", "no baseline"),
+    ("02-score-function", "no max subtraction (overflow)"),
+    ("03-reinforce", "whole-episode weights"),
+    ("04-baselines", "keys swapped"),
+    ("04-baselines", "constant baseline fitted on the measured batch"),
+    ("05-actor-critic", "actor not clipped"),
+    ("05-actor-critic", "critic gradient leaking into the policy term"),
+]
+
+
+def _find(table, name, what):
+    (found,) = [m for m in table[name] if m[3] == what]
+    return found
+
+
+def _run(name, mutant):
+    path = mutation.notebook_path(ROOT / "solutions", name)
+    return mutation.run_isolated(mutation.mutate(mutation.code_cells(path), mutant), path.parent, timeout=240)
+
+
+@pytest.mark.parametrize("name, what", ONCE_SURVIVED)
+def test_a_mistake_that_once_passed_now_fails_a_hidden_test(name, what):
+    verdict, cell, line = _run(name, _find(mutation.MUTANTS, name, what))
+    assert verdict == "killed", f"{name}: the mistake {what!r} passes every test"
+    assert "hidden test, " in line, f"{name}: {what!r} fails with {line!r}, not with a named hidden test"
+    assert "###" not in line and "_ours" not in line  # the message is words, not the test's source
+
+
+def test_the_surrogate_loss_without_detach_fails_a_visible_test():
+    verdict, cell, line = _run("03-reinforce", _find(mutation.MUTANTS, "03-reinforce", "psi not detached"))
+    assert (verdict, cell) == ("killed", "test_surrogate_loss"), line
+
+
+@pytest.mark.parametrize("name, what", [(n, a[3]) for n, alts in mutation.ALTERNATIVES.items() for a in alts])
+def test_a_correct_variant_passes_every_test(name, what):
+    verdict, cell, line = _run(name, _find(mutation.ALTERNATIVES, name, what))
+    assert verdict == "survived", f"{name}: the correct variant {what!r} fails {cell}: {line}"
+
+
+def test_every_mutant_applies_to_its_solution_cell():
+    for name, mutants in {**mutation.MUTANTS, **{f"{k} (alternatives)": v for k, v in mutation.ALTERNATIVES.items()}}.items():
+        cells = mutation.code_cells(mutation.notebook_path(ROOT / "solutions", name.split(" ")[0]))
+        for mutant in mutants:
+            mutation.mutate(cells, mutant)  # raises unless the text occurs exactly once
