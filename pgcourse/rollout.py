@@ -143,7 +143,8 @@ class Collector:
         finished = (self._return[ended].tolist(), self._length[ended].tolist())
         self._return[ended] = 0.0
         self._length[ended] = 0
-        step = (obs, actions, rewards, terminated, truncated, log_probs, next_obs)
+        step = dict(obs=obs, actions=actions, rewards=rewards, terminated=terminated,
+                    truncated=truncated, log_probs=log_probs, next_obs=next_obs)
         return step, real, ended, finished
 
     def _run(self, policy, enough):
@@ -161,7 +162,7 @@ class Collector:
             finished_returns += rets
             finished_lengths += lens
         self.total_steps += int(real_count.sum())
-        stacked = [np.stack(arrays) for arrays in zip(*steps)]
+        stacked = {name: np.stack([step[name] for step in steps]) for name in steps[0]}
         return stacked, np.stack(reals), (finished_returns, finished_lengths)
 
     def segment(self, policy, n_steps, value_fn=None):
@@ -175,8 +176,8 @@ class Collector:
         # Column i of the segment is the first n_steps real transitions of sub-env i.
         rows = np.stack([np.flatnonzero(real[:, i])[:n_steps] for i in range(self.num_envs)], axis=1)
         cols = np.arange(self.num_envs)
-        fields = [array[rows, cols] for array in stacked]
-        batch = Batch(*fields, episode_returns=rets, episode_lengths=lens)
+        fields = {name: array[rows, cols] for name, array in stacked.items()}
+        batch = Batch(**fields, episode_returns=rets, episode_lengths=lens)
         return _add_values(batch, value_fn)
 
     def episodes(self, policy, n_episodes, value_fn=None):
@@ -198,13 +199,14 @@ class Collector:
         per_env = []
         for i in range(self.num_envs):
             rows = np.flatnonzero(real[:, i])
-            ends = stacked[3][rows, i] | stacked[4][rows, i]
+            ends = stacked["terminated"][rows, i] | stacked["truncated"][rows, i]
             bounds = np.flatnonzero(ends)[:quota] + 1
             per_env.append(np.split(rows[: bounds[-1]], bounds[:-1]))
         order = [(k, i) for k in range(quota) for i in range(self.num_envs)][:n_episodes]
         pieces = [(per_env[i][k], i) for k, i in order]
-        fields = [np.concatenate([array[rows, i] for rows, i in pieces]) for array in stacked]
-        batch = Batch(*fields)
+        fields = {name: np.concatenate([array[rows, i] for rows, i in pieces])
+                  for name, array in stacked.items()}
+        batch = Batch(**fields)
         batch.episode_lengths = [len(rows) for rows, _ in pieces]
         ends = np.cumsum(batch.episode_lengths)
         batch.episode_returns = np.add.reduceat(batch.rewards, np.r_[0, ends[:-1]]).tolist()
@@ -212,14 +214,30 @@ class Collector:
 
 
 def _add_values(batch, value_fn):
-    """Fill ``values`` and ``next_values`` with one batched pass of the value function."""
-    if value_fn is None:
+    """Fill ``values`` and ``next_values`` with one batched pass of the value function.
+
+    Inside an episode ``next_obs[t]`` is ``obs[t + 1]``, so V(s_{t+1}) is the next step's V(s_t)
+    and is not computed twice. Only two kinds of next observation are not the next step's: the
+    final observation where an episode ended at t (the next step starts a new episode), and
+    those of the last step. They get their own values, except after a termination, where the
+    next value is 0 whatever the critic says.
+    """
+    if value_fn is None or batch.num_steps == 0:
         return batch
+    shape = batch.rewards.shape
+    own = batch.episode_ends.copy()
+    own[-1] = True
+    own &= ~batch.terminated  # next observations that need a value of their own
+    obs = batch.obs.reshape(batch.num_steps, *batch.obs.shape[len(shape):])  # one row per step
     with torch.no_grad():
-        both = np.concatenate([batch.obs, batch.next_obs])
-        v = value_fn(torch.as_tensor(both, dtype=torch.float32)).numpy().reshape(2, *batch.rewards.shape)
-    batch.values = v[0]
-    batch.next_values = np.where(batch.terminated, 0.0, v[1]).astype(v.dtype)
+        inputs = np.concatenate([obs, batch.next_obs[own]])
+        v = value_fn(torch.as_tensor(inputs, dtype=torch.float32)).numpy()
+    batch.values = v[: batch.num_steps].reshape(shape)
+    next_values = np.zeros_like(batch.values)
+    next_values[:-1] = batch.values[1:]  # V(s_{t+1}) = V(obs[t + 1]) inside an episode
+    next_values[own] = v[batch.num_steps :]  # V(final observation) after a truncation; last step
+    next_values[batch.terminated] = 0.0
+    batch.next_values = next_values
     return batch
 
 
