@@ -20,16 +20,19 @@ from mutation import MUTANTS, ROOT, code_cells, notebook_path  # noqa: E402
 
 
 def cell_times(path):
-    """[(grade_id, seconds)] of the test cells of one notebook (fails if a cell fails)."""
+    """[(grade_id, wall seconds, CPU seconds)] of the test cells of one notebook (fails if a cell fails).
+
+    The CPU time hardly depends on the load of the machine; the wall time is what the limit sees.
+    """
     os.chdir(path.parent)
     namespace = {"__name__": "__main__"}
     times = []
     for gid, source, is_test in code_cells(path):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         with contextlib.redirect_stdout(io.StringIO()):
             exec(compile(source, f"<cell {gid}>", "exec"), namespace)
         if is_test:
-            times.append((gid, time.perf_counter() - start))
+            times.append((gid, time.perf_counter() - start, time.process_time() - cpu))
     return times
 
 
@@ -42,7 +45,8 @@ def main(argv=None):
     for name in args.names or list(MUTANTS):
         times = cell_times(notebook_path(ROOT / "solutions", name))
         slowest = sorted(times, key=lambda row: -row[1])[:3]
-        print(f"{name:20s} " + "  ".join(f"{gid} {seconds:5.1f} s" for gid, seconds in slowest), flush=True)
+        print(f"{name:20s} " + "  ".join(f"{gid} {wall:5.1f} s (CPU {cpu:4.1f} s)" for gid, wall, cpu in slowest),
+              flush=True)
 
 
 if __name__ == "__main__":
