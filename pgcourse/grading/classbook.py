@@ -93,8 +93,20 @@ class ClassBook:
             cells = sorted(notebook.grade_cells, key=lambda c: order.get(c.name, 0))
             return notebook.name, [(c.name, float(c.max_score), c.cell_type == "markdown") for c in cells]
 
+    @property
+    def reference(self) -> dict:
+        """What the last reference run measured (grade.Reference.as_dict), or {}."""
+        return self.state.get("references", {}).get(self.assignment, {})
+
+    def save_reference(self, reference: dict) -> None:
+        self.state.setdefault("references", {})[self.assignment] = reference
+        self._save_state()
+
+    def _save_state(self) -> None:
+        self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
+
     def record(self, student: str, status: str, reasons: list[str], digest: str, seconds: float,
-               result: dict | None) -> None:
+               result: dict | None, cells: dict | None = None) -> None:
         """Write one student's outcome into the class gradebook and the state file.
 
         ``result`` is the worker's result (scores and autograded notebook) or None for a
@@ -129,8 +141,8 @@ class ClassBook:
             (feedback / self.assignment).mkdir(parents=True)
             shutil.copy(result["feedback"], feedback / self.assignment)
         self.students[student] = {"status": status, "reason": "; ".join(reasons),
-                                  "digest": digest, "seconds": round(seconds, 2)}
-        self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
+                                  "digest": digest, "seconds": round(seconds, 2), "cells": cells or {}}
+        self._save_state()
 
     def feedback(self, out: Path) -> None:
         """One HTML page per student in ``out/<student>.html`` (hidden tests removed).

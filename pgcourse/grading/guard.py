@@ -32,6 +32,9 @@ import os
 import sys
 
 MARKER = "[pgcourse grader] "
+#: written to stdout after a cell whose error was raised while its hidden tests ran; the
+#: grader (output.Explain) removes the line and labels the error as a hidden test's
+HIDDEN_MARKER = "[pgcourse hidden test failed]"
 WATCHED_MODULES = ("builtins", "numpy", "numpy.testing", "torch", "pgcourse", "pgcourse.checks",
                    "pgcourse.returns")
 # watched from the moment they are imported (importing torch.testing up front costs seconds)
@@ -140,6 +143,38 @@ class Guard:
 
     def post_run_cell(self, result=None):
         self.restore("this cell", self.stderr)
+        error = getattr(result, "error_in_exec", None)
+        if error is not None and in_hidden_tests(error, getattr(result.info, "raw_cell", ""), self.ip.user_ns):
+            print(HIDDEN_MARKER, file=self.stdout, flush=True)
+
+
+def hidden_lines(source):
+    """Line numbers (from 1) between ``### BEGIN HIDDEN TESTS`` and ``### END HIDDEN TESTS``."""
+    lines, inside = set(), False
+    for number, line in enumerate(source.splitlines(), start=1):
+        if line.strip() == "### BEGIN HIDDEN TESTS":
+            inside = True
+        elif line.strip() == "### END HIDDEN TESTS":
+            inside = False
+        elif inside:
+            lines.add(number)
+    return lines
+
+
+def in_hidden_tests(error, source, user_ns):
+    """Whether the cell's own statement that raised ``error`` is one of its hidden tests.
+
+    The statement of the cell counts, not the line deep inside a helper it called: a visible
+    helper called by a hidden test (a second seed, say) fails *in* that hidden test.
+    """
+    hidden = hidden_lines(source)
+    tb = getattr(error, "__traceback__", None)
+    while tb is not None and hidden:
+        frame = tb.tb_frame
+        if frame.f_code.co_name == "<module>" and frame.f_globals is user_ns:
+            return tb.tb_lineno in hidden
+        tb = tb.tb_next
+    return False
 
 
 def load_ipython_extension(ip):

@@ -141,11 +141,16 @@ def scan_code(submitted: Path) -> list[str]:
 class Found:
     flags: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    timeouts: list[str] = field(default_factory=list)  # "NAME took longer than its N s limit ..."
+    cells: dict = field(default_factory=dict)  # cell name -> output.Explain's facts (seconds, error...)
 
 
 def read_autograded(path: Path) -> Found:
-    """What the graded notebook shows: guard reports (flags), limits that were hit (notes)."""
+    """What the graded notebook shows: guard reports (flags), the memory limit (notes), time
+    limits (timeouts) and the facts output.Explain recorded for each cell."""
     import nbformat
+
+    from .timing import cell_key
 
     found = Found()
     nb = nbformat.read(path, as_version=4)
@@ -153,15 +158,19 @@ def read_autograded(path: Path) -> Found:
         if cell.cell_type != "code":
             continue
         where = _nbgrader(cell).get("grade_id") or f"cell {index + 1}"
+        facts = cell.get("metadata", {}).get("pgcourse")
+        if facts:
+            found.cells[cell_key(cell) or where] = dict(facts, name=where, test=bool(_nbgrader(cell).get("grade")))
+            if facts.get("timed_out"):
+                took = f" (stopped after {facts['seconds']:.1f} s)" if facts.get("seconds") is not None else ""
+                found.timeouts.append(f"{where} took longer than its {facts['limit']:g} s limit{took}")
         for output in cell.get("outputs", []):
             if output.get("output_type") == "stream" and MARKER in output.get("text", ""):
                 for line in output["text"].splitlines():
                     if line.startswith(MARKER):
                         found.flags.append(f"at {where}: {line[len(MARKER):].strip()}")
             if output.get("output_type") == "error":
-                if output.get("ename") == "CellTimeoutError":
-                    found.notes.append(f"{where} stopped at the time limit")
-                elif output.get("ename") == "MemoryError":
+                if output.get("ename") == "MemoryError":
                     found.notes.append(f"{where} ran out of memory (limit reached)")
     found.flags = list(dict.fromkeys(found.flags))
     return found

@@ -39,7 +39,8 @@ class Job:
     student: str
     assignment: str
     notebook: str
-    cell_timeout: int = 30
+    cell_timeout: float = 30  # the limit of a cell that cell_limits does not name
+    cell_limits: dict = field(default_factory=dict)  # cell name (timing.cell_key) -> seconds
     memory_mb: int = 4096
     max_output_chars: int = 20_000
     fence: bool = True
@@ -118,9 +119,10 @@ def run(job_dir: Path) -> dict:
 
     from nbgrader.converters import Autograde
     from nbgrader.coursedir import CourseDirectory
-    from nbgrader.preprocessors import LimitOutput
+    from nbgrader.preprocessors import Execute, LimitOutput
 
-    from .output import CapOutput
+    from .output import CapOutput, Explain
+    from .timing import limit_for
 
     warnings.filterwarnings("ignore", module="nbgrader")  # SQLAlchemy notices from nbgrader
     job_dir = Path(job_dir)
@@ -132,14 +134,19 @@ def run(job_dir: Path) -> dict:
     config = course_config(
         job_dir / "course", db,
         # no graceful kernel shutdown: the outputs are in, and it saves seconds per submission
-        Execute={"timeout": job.cell_timeout, "kernel_name": KERNEL_NAME, "extra_arguments": [],
-                 "shutdown_kernel": "immediate"},
+        Execute={"timeout": int(job.cell_timeout), "kernel_name": KERNEL_NAME, "extra_arguments": [],
+                 "shutdown_kernel": "immediate",
+                 # one limit per cell (timing.py); nbgrader's Execute is nbclient's client
+                 "timeout_func": lambda cell: limit_for(cell, job.cell_limits, job.cell_timeout)},
+        Explain={"limits": job.cell_limits, "default_limit": float(job.cell_timeout)},
         OverwriteCells={"add_missing_cells": True},
         LimitOutput={"max_lines": 1000, "max_traceback": 100},
         CapOutput={"max_chars": job.max_output_chars},
     )
-    # nbgrader's own list, with the character cap right after its line cap
+    # nbgrader's own list, with plain-words errors right after the run (before the scores are
+    # read) and the character cap right after its line cap
     pipeline = list(Autograde.class_traits()["autograde_preprocessors"].default())
+    pipeline.insert(pipeline.index(Execute) + 1, Explain)
     pipeline.insert(pipeline.index(LimitOutput) + 1, CapOutput)
     config.Autograde.autograde_preprocessors = pipeline
     coursedir = CourseDirectory(config=config)

@@ -1,0 +1,166 @@
+"""The class report: ``OUT/report.html`` and the short text the grader prints.
+
+What an instructor looks at the morning after a deadline: how the totals are spread, which
+test cells most students fail and with what message (the first line only; a hidden test's code
+never appears), which submissions need a human look and why, and which cells were slowest
+against their time limits. Everything is in the one HTML file (the histogram is an embedded
+PNG); the page loads nothing from anywhere.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from collections import Counter
+from pathlib import Path
+
+
+def cell_stats(book, rows: list[dict]) -> list[dict]:
+    """Per graded cell: points, pass rate, mean, pending count and the most common failure."""
+    _, cells = book.notebook_cells()
+    stats = []
+    for name, points, manual in cells:
+        scores = [float(r[name]) for r in rows]
+        pending = sum(name in r["manual_pending"].split() for r in rows)
+        failures = Counter()
+        for r in rows:
+            if manual or float(r[name]) >= points:
+                continue
+            info = book.students.get(r["student"], {})
+            if info.get("status") == "failed":
+                failures["(not graded: " + info.get("reason", "").split(";")[0] + ")"] += 1
+                continue
+            facts = info.get("cells", {}).get(name, {})
+            failures[facts.get("error") or "no error shown (partial credit or an earlier cell failed)"] += 1
+        common, count = failures.most_common(1)[0] if failures else ("", 0)
+        stats.append({"name": name, "points": points, "manual": manual, "n": len(rows),
+                      "passed": sum(s >= points for s in scores), "mean": sum(scores) / max(1, len(scores)),
+                      "pending": pending, "failure": common, "failure_count": count})
+    return stats
+
+
+def slowest_cells(book, n: int = 10) -> list[tuple[str, str, float, float]]:
+    """(student, cell, seconds, limit) of the slowest cells of the class."""
+    found = []
+    for student, info in book.students.items():
+        for key, facts in info.get("cells", {}).items():
+            if facts.get("seconds") is not None:
+                found.append((student, facts.get("name", key), float(facts["seconds"]), float(facts["limit"])))
+    return sorted(found, key=lambda t: -t[2])[:n]
+
+
+def histogram_png(totals: list[float], maximum: float) -> str:
+    """A histogram of the totals as a base64 PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 2.6), dpi=100)
+    bins = min(20, max(1, int(maximum))) if maximum > 0 else 1
+    ax.hist(totals, bins=bins, range=(0, maximum or 1), color="#3b6ea8", edgecolor="white")
+    ax.set_xlabel(f"total (of {maximum:g})")
+    ax.set_ylabel("students")
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    return base64.b64encode(buffer.getvalue()).decode()
+
+
+def text_histogram(totals: list[float], maximum: float, bins: int = 5) -> list[str]:
+    if not totals or maximum <= 0:
+        return []
+    width = maximum / bins
+    counts = [0] * bins
+    for t in totals:
+        counts[min(bins - 1, int(t / width))] += 1
+    lines = []
+    for i, c in enumerate(counts):
+        closing = "]" if i == bins - 1 else ")"
+        lines.append(f"  [{i * width:g}, {(i + 1) * width:g}{closing}  {'#' * c} {c}")
+    return lines
+
+
+def text_summary(book, rows: list[dict]) -> str:
+    """The short version of the report, for the terminal."""
+    if not rows:
+        return ""
+    maximum = float(rows[0]["max"])
+    totals = [float(r["total"]) for r in rows]
+    lines = ["totals:", *text_histogram(totals, maximum)]
+    for st in cell_stats(book, rows):
+        if st["manual"]:
+            lines.append(f"  {st['name']}: written answer, {st['pending']} of {st['n']} still to grade by hand")
+            continue
+        line = f"  {st['name']}: {st['passed']} of {st['n']} full marks"
+        if st["failure"]:
+            line += f"; most common failure ({st['failure_count']}): {st['failure'][:120]}"
+        lines.append(line)
+    slow = slowest_cells(book, 3)
+    if slow:
+        lines.append("slowest cells: " + ", ".join(f"{s} {c} {t:.1f} s (limit {l:g} s)" for s, c, t, l in slow))
+    return "\n".join(lines)
+
+
+def _table(header: list[str], body: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    rows = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in body)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>"
+
+
+STYLE = """body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;color:#222}
+table{border-collapse:collapse;margin:0.5rem 0 1.5rem}td,th{border:1px solid #ccc;padding:0.25rem 0.5rem;
+text-align:left;vertical-align:top}th{background:#f0f0f0}td{overflow-wrap:anywhere}h2{margin-top:2rem}"""
+
+
+def write_report(book, rows: list[dict], path: Path) -> None:
+    """Write the class report of ``book`` (with the rows of grades.csv) to ``path``."""
+    maximum = float(rows[0]["max"]) if rows else 0.0
+    totals = [float(r["total"]) for r in rows]
+    counts = Counter(r["status"] for r in rows)
+    parts = [f"<h1>{html.escape(book.assignment)}: class report</h1>",
+             f"<p>{len(rows)} students: {counts['graded']} graded, {counts['flagged']} flagged, "
+             f"{counts['failed']} failed.</p>"]
+    if rows:
+        parts.append("<h2>Totals</h2>")
+        parts.append(f'<img alt="histogram of the totals" src="data:image/png;base64,{histogram_png(totals, maximum)}">')
+        ordered = sorted(totals)
+        parts.append(f"<p>median {ordered[len(ordered) // 2]:g} of {maximum:g}; mean {sum(totals) / len(totals):.2f}</p>")
+    body = []
+    for st in cell_stats(book, rows):
+        if st["manual"]:
+            body.append([st["name"], f"{st['points']:g}", "graded by hand", f"{st['mean']:.2f}",
+                         f"{st['pending']} still to grade by hand"])
+        else:
+            failure = f"{st['failure']} ({st['failure_count']})" if st["failure"] else ""
+            body.append([st["name"], f"{st['points']:g}", f"{st['passed']} of {st['n']} ({st['passed'] / max(1, st['n']):.0%})",
+                         f"{st['mean']:.2f}", failure])
+    parts += ["<h2>Cells</h2>", _table(["cell", "points", "full marks", "mean", "most common failure (first line)"], body)]
+    attention = [[r["student"], r["status"], r["reason"]] for r in rows if r["status"] != "graded"]
+    attention += [[r["student"], r["status"], r["reason"]] for r in rows
+                  if r["status"] == "graded" and "time limit" in r["reason"]]
+    parts += ["<h2>Needs a look</h2>",
+              _table(["student", "status", "reason"], attention) if attention else "<p>Nothing flagged or failed.</p>"]
+    slow = slowest_cells(book)
+    parts += ["<h2>Slowest cells</h2>",
+              _table(["student", "cell", "seconds", "limit (s)"], [[s, c, f"{t:.1f}", f"{l:g}"] for s, c, t, l in slow])]
+    reference = book.reference
+    if reference:
+        limits = reference.get("limits", {})
+        parts.append("<h2>Time limits</h2>")
+        parts.append(f"<p>From the last reference run of the instructor notebook ({reference.get('copies')} "
+                     f"at once, {reference.get('seconds', 0):.1f} s); other cells get the default limit. "
+                     f"Whole submission: {reference.get('submission_timeout', 0):g} s.</p>")
+        times = reference.get("times", {})
+        slowest = sorted(times, key=lambda k: -times[k])[:10]
+        parts.append(_table(["cell", "instructor (s)", "limit (s)"],
+                            [[k, f"{times[k]:.1f}", f"{limits.get(k, 0):g}"] for k in slowest]))
+        for problem in reference.get("problems", []):
+            parts.append(f"<p><strong>Warning:</strong> {html.escape(problem)}</p>")
+    page = ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+            f"<title>{html.escape(book.assignment)}: class report</title><style>{STYLE}</style></head>\n<body>\n"
+            + "\n".join(parts) + "\n</body></html>\n")
+    Path(path).write_text(page, encoding="utf-8")

@@ -1,0 +1,64 @@
+"""Time limits that do not depend on how busy the machine is.
+
+A fixed limit per cell (say 30 s) is unfair twice over: a training test that takes 12 s on an
+idle machine takes 40 s with every core busy, and whether the cores are busy depends on what
+else is being graded. So each grading run first measures the instructor notebook (a
+*reference run*, through the same sandboxed autograde as the students, as many copies at once
+as submissions will be graded at once) and gives every cell
+
+    limit(cell) = max(default, FACTOR x the instructor's time for that cell)
+
+A cell the instructor notebook does not have (a student's own cell) gets the default. A
+submission in which a cell still ran over its limit is graded again after the parallel pass,
+alone, with every limit doubled (:data:`RERUN_FACTOR`); only what that run gives counts, and
+a cell that ran over again is ``flagged`` with its name, its limit and the time it took.
+
+Cells are named by their nbgrader ``grade_id`` or, for cells without one, their cell id
+(kept by the release, so a student's copy has the same ids as the instructor's).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+FACTOR = 4  # limit = FACTOR x the instructor's time for the cell (at least the default)
+RERUN_FACTOR = 2  # a submission that ran over is graded again alone with limits this much larger
+
+
+def cell_key(cell) -> str | None:
+    """The name a cell's time limit is filed under: its grade_id, else its cell id."""
+    return cell.get("metadata", {}).get("nbgrader", {}).get("grade_id") or cell.get("id")
+
+
+def limit_for(cell, limits: dict, default: float) -> float:
+    return float(limits.get(cell_key(cell), default))
+
+
+def seconds_of(cell) -> float | None:
+    """How long the cell ran (nbclient's timing metadata: execute_input to execute_reply)."""
+    execution = cell.get("metadata", {}).get("execution", {})
+    start = execution.get("iopub.execute_input") or execution.get("iopub.status.busy")
+    end = execution.get("shell.execute_reply") or execution.get("iopub.status.idle")
+    if not (start and end):
+        return None
+    parse = lambda s: datetime.fromisoformat(s.replace("Z", "+00:00"))  # noqa: E731
+    return max(0.0, (parse(end) - parse(start)).total_seconds())
+
+
+def cell_times(nb) -> dict[str, float]:
+    """{cell name: seconds} for the code cells of an executed notebook."""
+    times = {}
+    for cell in nb.cells:
+        seconds = seconds_of(cell) if cell.cell_type == "code" else None
+        if seconds is not None and cell_key(cell):
+            times[cell_key(cell)] = seconds
+    return times
+
+
+def limits_from_reference(runs: list[dict[str, float]], default: float, factor: float = FACTOR) -> dict[str, float]:
+    """Per-cell limits from the cell times of one or more reference runs (the slowest counts)."""
+    slowest = {}
+    for times in runs:
+        for key, seconds in times.items():
+            slowest[key] = max(seconds, slowest.get(key, 0.0))
+    return {key: float(max(default, round(factor * seconds, 1))) for key, seconds in slowest.items()}
