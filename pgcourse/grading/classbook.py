@@ -31,11 +31,18 @@ c.CourseDirectory.root = "."
 c.CourseDirectory.source_directory = "source"
 c.CourseDirectory.release_directory = "release"
 c.CourseDirectory.db_url = "sqlite:///gradebook.db"
-# feedback never shows the hidden tests (nbgrader leaks them by default)
+# feedback never shows the hidden tests (nbgrader leaks them by default); the course's page
+# template (pgcourse/grading/feedback.py)
 c.GenerateFeedback.preprocessors = [
-    "nbgrader.preprocessors.GetGrades",
+    "pgcourse.grading.feedback.GetGradesAndPending",
     "nbgrader.preprocessors.ClearHiddenTests",
     "nbconvert.preprocessors.CSSHTMLHeaderPreprocessor",
+]
+import os, nbgrader, pgcourse.grading.feedback as _feedback  # noqa: E401,E402
+c.HTMLExporter.template_name = _feedback.TEMPLATE
+c.HTMLExporter.extra_template_basedirs = [
+    str(_feedback.TEMPLATES),
+    os.path.join(os.path.dirname(nbgrader.__file__), "server_extensions", "formgrader", "templates"),
 ]
 '''
 
@@ -151,8 +158,11 @@ class ClassBook:
         """
         from nbgrader.coursedir import CourseDirectory
 
+        from .feedback import copy_mathjax
+
         notebook, _ = self.notebook_cells()
         out.mkdir(parents=True, exist_ok=True)
+        copy_mathjax(out)  # the pages load it from here
         missing = [s for s in self.students if not (self.root / "feedback" / s).exists()
                    and (self.root / "autograded" / s / self.assignment).exists()]
         if missing:

@@ -49,14 +49,21 @@ def course_config(root: Path, db: Path, **sections) -> Config:
 
 
 def feedback_converter(config: Config, coursedir):
-    """nbgrader's GenerateFeedback, made to remove hidden tests from the pages (it does not
-    by default: upstream issues #917 and #1363)."""
+    """nbgrader's GenerateFeedback with the course's template (feedback.py), made to remove
+    hidden tests from the pages (it does not by default: upstream issues #917 and #1363)."""
+    import os
+
+    import nbgrader
     from nbconvert.preprocessors import CSSHTMLHeaderPreprocessor
     from nbgrader.converters import GenerateFeedback
-    from nbgrader.preprocessors import ClearHiddenTests, GetGrades
+    from nbgrader.preprocessors import ClearHiddenTests
 
-    config.GenerateFeedback.preprocessors = [GetGrades, ClearHiddenTests, CSSHTMLHeaderPreprocessor]
-    config.HTMLExporter.template_name = "feedback"
+    from .feedback import TEMPLATE, TEMPLATES, GetGradesAndPending
+
+    config.GenerateFeedback.preprocessors = [GetGradesAndPending, ClearHiddenTests, CSSHTMLHeaderPreprocessor]
+    config.HTMLExporter.template_name = TEMPLATE
+    nbgrader_templates = os.path.join(os.path.dirname(nbgrader.__file__), "server_extensions", "formgrader", "templates")
+    config.HTMLExporter.extra_template_basedirs = [str(TEMPLATES), nbgrader_templates]
     converter = GenerateFeedback(coursedir=coursedir, config=config)
     converter.force = True
     converter.log.setLevel(logging.ERROR)
