@@ -1,6 +1,4 @@
-"""The ``pgcourse`` command: train, release, check, grade, export.
-
-::
+"""The pgcourse command: train, release, check, grade, export.
 
     pgcourse train ALGO --env ENV --steps N --seed S --out DIR
     pgcourse release [NAME ...]
@@ -8,32 +6,79 @@
     pgcourse grade SUBMISSIONS --assignment NAME --out DIR [--jobs N] [--redo] ...
     pgcourse export --assignment NAME --out DIR
 
-Each subcommand is a thin layer over a function of the package (``pgcourse.algos``,
-``pgcourse.grading``); run ``pgcourse COMMAND --help`` for its options.
+Each subcommand is a thin layer over a function of the package (pgcourse.algos,
+pgcourse.grading); run "pgcourse COMMAND --help" for its options. A mistake in the command
+line (an unknown algorithm, environment or assignment, a missing folder) ends with one line
+saying what is wrong and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from pathlib import Path
+
+
+class UsageError(Exception):
+    """A mistake in the command line; the message says what to do instead."""
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
+    return value
+
+
+def known_algorithms() -> tuple[str, ...]:
+    from .algos import ALGORITHMS
+
+    return ALGORITHMS
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise UsageError with gymnasium's own suggestion if ``env_id`` is not registered."""
+    import gymnasium
+
+    import pgcourse.envs  # noqa: F401  (registers the course's environments)
+
+    try:
+        gymnasium.spec(env_id)
+    except gymnasium.error.Error as e:
+        raise UsageError(f"unknown environment {env_id!r}: {str(e).splitlines()[0]}") from None
 
 
 def cmd_train(args) -> int:
     from . import algos
     from .plotting import learning_curves
 
+    if args.algo not in known_algorithms():
+        raise UsageError(f"unknown algorithm {args.algo!r}; known algorithms: {', '.join(known_algorithms())}")
     module = algos.get(args.algo)
+    env = args.env or getattr(module, "DEFAULT_ENV", None)
+    if env is None:
+        raise UsageError("give the environment with --env, e.g. --env CartPole-v1")
+    check_env_id(env)
     config = module.Config()
     changes = {"total_steps": args.steps} if args.steps is not None else {}
     if "progress" in {f.name for f in dataclasses.fields(config)}:
         changes["progress"] = None if args.progress else False
     config = dataclasses.replace(config, **changes)
-    env = args.env or getattr(module, "DEFAULT_ENV", None)
-    if env is None:
-        print("error: give the environment with --env", file=sys.stderr)
-        return 2
     _, history = module.train(env, config=config, seed=args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -51,10 +96,30 @@ def cmd_train(args) -> int:
     return 0
 
 
+def solutions_folder(path: str) -> Path:
+    """The instructor notebooks' folder, or UsageError saying how to point at it."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise UsageError(f"no solutions folder at {folder.resolve()}: run this in the course repository, "
+                         "or pass --solutions PATH (the folder of the instructor notebooks)")
+    return folder
+
+
+def known_assignment(solutions: Path, name: str) -> None:
+    from .grading.course import assignment_names
+
+    names = assignment_names(solutions)
+    if name not in names:
+        raise UsageError(f"unknown assignment {name!r}; the assignments in {solutions} are: {', '.join(names) or 'none'}")
+
+
 def cmd_release(args) -> int:
     from .grading import release
 
-    names = release(args.names or None, solutions=args.solutions, exercises=args.exercises)
+    solutions = solutions_folder(args.solutions)
+    for name in args.names:
+        known_assignment(solutions, name)
+    names = release(args.names or None, solutions=solutions, exercises=args.exercises)
     print(f"released {len(names)} assignment(s) into {args.exercises}/: {', '.join(names)}")
     return 0
 
@@ -65,8 +130,7 @@ def cmd_check(args) -> int:
     try:
         results = check(args.notebook, timeout=args.timeout)
     except NotebookError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(str(e)) from None
     print(format_results(results))
     return 0 if all(r.status == "PASS" for r in results) else 1
 
@@ -75,16 +139,21 @@ def cmd_grade(args) -> int:
     from .grading.classbook import SourceChanged
     from .grading.grade import Limits, grade
 
+    solutions = solutions_folder(args.solutions)
+    known_assignment(solutions, args.assignment)
+    if not Path(args.submissions).exists():
+        raise UsageError(f"{args.submissions}: no such folder or zip file")
     limits = Limits(cell_timeout=args.cell_timeout, submission_timeout=args.submission_timeout,
-                    memory_mb=args.memory_mb, max_output_chars=args.max_output_chars)
+                    memory_mb=args.memory_mb, max_output_chars=args.max_output_chars,
+                    timeout_factor=args.timeout_factor)
     kwargs = {"zip_pattern": args.zip_pattern} if args.zip_pattern else {}
     try:
-        grade(args.submissions, args.assignment, args.out, solutions=args.solutions, jobs=args.jobs,
+        grade(args.submissions, args.assignment, args.out, solutions=solutions, jobs=args.jobs,
               redo=args.redo, limits=limits, **kwargs)
-    except (FileNotFoundError, SourceChanged) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {Path(args.out) / 'grades.csv'} and {Path(args.out) / 'feedback'}/")
+    except SourceChanged as e:
+        raise UsageError(str(e)) from None
+    out = Path(args.out)
+    print(f"wrote {out / 'grades.csv'}, {out / 'report.html'} and {out / 'feedback'}/")
     return 0
 
 
@@ -94,62 +163,118 @@ def cmd_export(args) -> int:
     try:
         rows = export(args.out, args.assignment)
     except FileNotFoundError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(str(e)) from None
     print(f"wrote {len(rows)} rows to {Path(args.out) / 'grades.csv'} and the feedback pages")
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pgcourse", description=__doc__.split("\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
+def train_defaults() -> str:
+    """'reinforce: CartPole-v1, 100000 steps; ...' (imports the algorithms, hence torch)."""
+    from . import algos
 
-    t = sub.add_parser("train", help="train a reference algorithm and plot its learning curve")
-    t.add_argument("algo")
-    t.add_argument("--env")
-    t.add_argument("--steps", type=int, help="environment steps (Config.total_steps)")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="runs/latest")
-    t.add_argument("--no-progress", dest="progress", action="store_false")
+    parts = []
+    for name in known_algorithms():
+        module = algos.get(name)
+        env = getattr(module, "DEFAULT_ENV", None)
+        parts.append(f"{name}: {module.Config().total_steps} steps" + (f" on {env}" if env else ""))
+    return "; ".join(parts)
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Shows "(default: X)" after the options that have a default worth showing."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default not in (None, True, False, argparse.SUPPRESS) and "default" not in text:
+            text += " (default: %(default)s)"
+        return text
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a mistake is one line (no usage block): "pgcourse grade: error: ..."."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def parser(full_help: bool = False) -> argparse.ArgumentParser:
+    """The argument parser; ``full_help`` adds the algorithms' default step counts (imports torch)."""
+    formatter = HelpFormatter
+    p = Parser(prog="pgcourse", description="The pgcourse command: train, release, check, grade, export.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+
+    algorithms = ", ".join(known_algorithms())
+    t = sub.add_parser("train", help="train a reference algorithm and plot its learning curve",
+                       description=f"Train a reference algorithm and plot its learning curve. Algorithms: {algorithms}.",
+                       epilog=("Defaults of the algorithms: " + train_defaults() + ".") if full_help else None,
+                       formatter_class=formatter)
+    t.add_argument("algo", metavar="ALGO", help=f"one of: {algorithms}")
+    t.add_argument("--env", help="gymnasium environment id, e.g. CartPole-v1 (default: the algorithm's own, if it has one)")
+    t.add_argument("--steps", type=positive_int, help="environment steps (default: the algorithm's Config.total_steps)")
+    t.add_argument("--seed", type=int, default=0, help="random seed")
+    t.add_argument("--out", default="runs/latest", help="folder for history.csv and learning_curve.png")
+    t.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     t.set_defaults(func=cmd_train)
 
-    r = sub.add_parser("release", help="regenerate exercises/ from solutions/ with nbgrader")
+    r = sub.add_parser("release", help="regenerate exercises/ from solutions/ with nbgrader", formatter_class=formatter)
     r.add_argument("names", nargs="*", help="assignments to release (default: all)")
-    r.add_argument("--solutions", default="solutions")
-    r.add_argument("--exercises", default="exercises")
+    r.add_argument("--solutions", default="solutions", help="folder of the instructor notebooks")
+    r.add_argument("--exercises", default="exercises", help="folder the student notebooks are written to")
     r.set_defaults(func=cmd_release)
 
-    c = sub.add_parser("check", help="run a notebook and report which visible tests pass")
-    c.add_argument("notebook")
-    c.add_argument("--timeout", type=int, default=60, help="seconds per cell (default 60)")
+    c = sub.add_parser("check", help="run a notebook and report the points its visible tests give",
+                       formatter_class=formatter)
+    c.add_argument("notebook", help="the .ipynb file to check")
+    c.add_argument("--timeout", type=positive_int, default=120, help="seconds per cell")
     c.set_defaults(func=cmd_check)
 
-    g = sub.add_parser("grade", help="autograde SUBMISSIONS/<student>/<assignment>/*.ipynb or an LMS zip")
+    g = sub.add_parser("grade", help="autograde SUBMISSIONS/<student>/<assignment>/*.ipynb or an LMS zip",
+                       formatter_class=formatter)
     g.add_argument("submissions", help="a folder of student folders, or a zip file")
-    g.add_argument("--assignment", required=True)
-    g.add_argument("--out", required=True, help="folder for grades.csv, feedback/ and the class gradebook")
-    g.add_argument("--solutions", default="solutions")
-    g.add_argument("--jobs", type=int, help="submissions graded at once (default: number of cores)")
-    g.add_argument("--redo", action="store_true", help="grade every submission again, not only new ones")
-    g.add_argument("--cell-timeout", type=int, default=30, help="seconds per cell (default 30)")
-    g.add_argument("--submission-timeout", type=int, default=600,
-                   help="seconds for a whole submission (default 600)")
-    g.add_argument("--memory-mb", type=int, default=4096, help="memory limit of a kernel (default 4096)")
-    g.add_argument("--max-output-chars", type=int, default=20_000, help="output kept per cell")
+    g.add_argument("--assignment", required=True, help="the assignment to grade, e.g. 03-reinforce")
+    g.add_argument("--out", required=True, help="folder for grades.csv, report.html, feedback/ and the class gradebook")
+    g.add_argument("--solutions", default="solutions", help="folder of the instructor notebooks")
+    g.add_argument("--jobs", type=positive_int, help="submissions graded at once (default: the number of cores)")
+    g.add_argument("--redo", action="store_true", help="grade every submission again, not only new or changed ones")
+    g.add_argument("--cell-timeout", type=positive_float, default=30,
+                   help="the least time a cell gets, in seconds; a cell gets more if the instructor notebook needs it "
+                        "(see --timeout-factor)")
+    g.add_argument("--timeout-factor", type=positive_float, default=4,
+                   help="a cell's limit is this many times the instructor notebook's time for it, measured at the "
+                        "start of each run")
+    g.add_argument("--submission-timeout", type=positive_float, default=600,
+                   help="the least time a whole submission gets, in seconds")
+    g.add_argument("--memory-mb", type=positive_int, default=4096, help="memory limit of a student's kernel, in MB")
+    g.add_argument("--max-output-chars", type=positive_int, default=20_000,
+                   help="characters of output kept per cell in the graded notebook and the feedback")
     g.add_argument("--zip-pattern", help="regular expression with groups student_id and file_id "
                    "for the file names in an LMS zip (default: STUDENT_NOTEBOOK.ipynb)")
     g.set_defaults(func=cmd_grade)
 
-    e = sub.add_parser("export", help="rewrite grades.csv and feedback after manual grading")
-    e.add_argument("--assignment", required=True)
-    e.add_argument("--out", required=True)
+    e = sub.add_parser("export", help="rewrite grades.csv and feedback after manual grading", formatter_class=formatter)
+    e.add_argument("--assignment", required=True, help="the graded assignment")
+    e.add_argument("--out", required=True, help="the output folder of pgcourse grade")
     e.set_defaults(func=cmd_export)
     return p
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    return args.func(args)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    full_help = argv[:1] == ["train"] and ("-h" in argv or "--help" in argv)
+    args = parser(full_help).parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"pgcourse {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, NotADirectoryError, PermissionError, ValueError) as e:
+        if os.environ.get("PGCOURSE_DEBUG"):
+            raise
+        print(f"pgcourse {args.command}: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pgcourse {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

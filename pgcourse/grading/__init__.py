@@ -18,10 +18,10 @@ def release(names=None, solutions="solutions", exercises="exercises"):
     return _release(names, solutions=solutions, exercises=exercises)
 
 
-def check(path, timeout=60):
+def check(path, timeout=120, progress=None):
     from .check import check as _check
 
-    return _check(path, timeout=timeout)
+    return _check(path, timeout=timeout, progress=progress)
 
 
 def grade(submissions, assignment, out, **kwargs):

@@ -164,6 +164,12 @@ def grade(submissions, assignment: str, out, solutions="solutions", jobs: int | 
     submissions, out, solutions = Path(submissions).resolve(), Path(out).resolve(), Path(solutions).resolve()
     if not submissions.exists():
         raise FileNotFoundError(f"{submissions}: no such folder or zip file")
+    if not any((solutions / assignment).glob("*.ipynb")):
+        from .course import assignment_names
+
+        known = assignment_names(solutions) if solutions.is_dir() else []
+        raise FileNotFoundError(f"no instructor notebook for {assignment!r} in {solutions}; "
+                                f"the assignments there: {', '.join(known) or 'none'}")
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)  # other students' grades and code: for the instructor only
     book = ClassBook(out / "course", assignment)
