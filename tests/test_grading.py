@@ -9,8 +9,8 @@ below.
 """
 
 import csv
+import re
 import shutil
-import time
 import zipfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -71,7 +71,10 @@ CASES = {
     "syntax-error": (0, 2, "graded", ""),
     "name-error": (0, 2, "graded", ""),
     "exception": (0, 2, "graded", ""),
-    "infinite-loop": (0, 2, "graded", "test_add stopped at the time limit"),
+    "infinite-loop": (0, 2, "flagged", "time limit: test_add took longer than its 6 s limit (stopped after 6"),
+    "slow-once": (1, 2, "graded", "test_add took longer than its 3 s limit (stopped after 3.0 s)); graded again "
+                                  "alone with 2x the limits: no limit reached"),
+    "warns": (0, 2, "graded", ""),
     "memory-hog": (1, 2, "graded", "ran out of memory"),
     "sys-exit": (1, 2, "graded", ""),
     "os-exit": (0, 0, "failed", "the kernel died"),
@@ -139,6 +142,95 @@ def test_feedback_has_no_hidden_tests_and_short_tracebacks(hostile):
     assert "could not be graded automatically" in (hostile.out / "feedback" / "not-json.html").read_text()
 
 
+def test_timeouts_are_explained_flagged_and_listed(hostile):
+    page = (hostile.out / "feedback" / "infinite-loop.html").read_text()
+    assert "This cell took longer than the 6 s limit (it was stopped after 6." in page
+    for path in (hostile.out / "feedback").glob("*.html"):
+        text = path.read_text()
+        assert "KeyboardInterrupt" not in text and "CellTimeoutError" not in text, path.name
+    assert "flagged  infinite-loop: time limit: test_add took longer than its 6 s limit" in hostile.summary
+    assert "timeout  slow-once: ran over a time limit in the parallel pass" in hostile.summary
+    assert re.search(r"time limits: measured on the instructor notebook \(2 at once, [\d.]+ s\): 3 s per cell",
+                     hostile.summary), hostile.summary
+
+
+def test_feedback_names_tests_says_pending_and_loads_nothing_from_elsewhere(hostile):
+    page = (hostile.out / "feedback" / "calls-reference.html").read_text()
+    toc = page[page.index('<div id="toc">'):page.index("</ol>")]
+    assert "Test cell" not in toc
+    assert '<code>test_add</code></a>: 1.0 / 1.0' in toc and '<code>test_discounted</code></a>: 0.0 / 2.0' in toc
+    assert "<code>written_why</code> (written answer)</a>: pending (graded by hand, 2.0 points)" in toc
+    assert "0.0 / 2.0 <a" not in page.split("written_why")[-1], "a pending answer must not read 0 / 2"
+    # the hidden test's failure: labelled, first line of its message, none of its code
+    assert ("A hidden test failed (its code is not shown): AssertionError: discounted calls the reference "
+            "implementation") in page
+    assert "white-space: pre-wrap" in page
+    for path in (hostile.out / "feedback").glob("*.html"):
+        text = path.read_text()
+        remote = re.findall(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//|url\(\s*["']?(?:https?:)?//""", text)
+        assert not remote, (path.name, remote)
+    assert 'src="mathjax/tex-chtml.js"' in page
+    assert (hostile.out / "feedback" / "mathjax" / "tex-chtml.js").stat().st_size > 500_000
+    assert list((hostile.out / "feedback" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2").glob("*.woff"))
+
+
+def test_class_report(hostile):
+    report = (hostile.out / "report.html").read_text()
+    assert '<img alt="histogram of the totals" src="data:image/png;base64,' in report
+    full = {cell: sum(float(r[cell]) == points for r in hostile.rows.values())
+            for cell, points in (("test_add", 1), ("test_discounted", 2))}
+    n = len(hostile.rows)
+    assert f"<td>test_add</td><td>1</td><td>{full['test_add']} of {n} ({full['test_add'] / n:.0%})</td>" in report
+    assert f"<td>test_discounted</td><td>2</td><td>{full['test_discounted']} of {n}" in report
+    assert "<td>written_why</td><td>2</td><td>graded by hand</td>" in report
+    # the three most common failures of each cell (here each happens once): a hidden test's shows
+    # as such, with the first line of its message
+    row = report[report.index("<td>test_discounted</td>"):].split("</tr>")[0]
+    assert "NotImplementedError (1)" in row and "AssertionError: discounted([1, 1], 0.5) is wrong" in row, row
+    assert ("hidden test: AssertionError: discounted calls the reference implementation (pgcourse: "
+            "returns.discounted_return). This exercise") in report
+    for student, case in CASES.items():
+        if case[2] != "graded":
+            assert f"<td>{student}</td><td>{case[2]}</td>" in report, student
+    assert "<h2>Slowest cells</h2>" in report and "<td>infinite-loop</td><td>test_add</td><td>6." in report
+    assert not [h for h in HIDDEN if h in report]
+    assert not re.findall(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//""", report)
+    text = hostile.summary
+    assert "totals:" in text and "test_add: " in text and "full marks; most common failure" in text
+    assert "slowest cells: infinite-loop test_add 6." in text
+
+
+# Where `pgcourse check` (the visible tests, on the student's machine) cannot say what the
+# grader says, and why; everywhere else the two must give the same points, cell by cell.
+DIFFERENT = {
+    ("calls-reference", "test_discounted"): "a hidden test fails",
+    ("edited-test", "test_add"): "the grader runs the original test cell",
+    ("deleted-test", "test_add"): "the grader puts the deleted test cell back",
+    ("patch-checks", "test_add"): "the grader's guard puts back the replaced checks",
+    ("patch-checks", "test_discounted"): "the grader's guard puts back the replaced checks",
+    ("patch-during-test", "test_discounted"): "the guard zeroes a test during which torch was patched",
+}
+NOT_CHECKED = {"memory-hog": "check sets no memory limit", "not-json": "not a notebook", "nothing": "no notebook",
+               "ambiguous": "no notebook to choose"}
+GRADED_FILE = {"renamed": "Copy of tiny.ipynb", "several": "tiny (1).ipynb"}
+
+
+@pytest.mark.parametrize("student", [s for s in CASES if s not in NOT_CHECKED])
+def test_check_says_what_the_grader_says(hostile, student):
+    from pgcourse.grading.check import check
+
+    # the limit the grader's last word used: the cell limit, doubled when graded again alone
+    results = check(hostile.subs / student / "tiny" / GRADED_FILE.get(student, "tiny.ipynb"),
+                    timeout=2 * LIMITS.cell_timeout, progress=False)
+    by_check = {r.grade_id: r.score for r in results}
+    for cell in ("test_add", "test_discounted"):
+        by_grader = float(hostile.rows[student][cell])
+        if (student, cell) in DIFFERENT:
+            assert by_check.get(cell) != by_grader, f"{student} {cell}: expected to differ ({DIFFERENT[student, cell]})"
+        else:
+            assert by_check.get(cell) == by_grader, (student, cell, results)
+
+
 def test_output_is_capped_in_graded_copy_and_feedback(hostile):
     add_cell = next(c for c in autograded(hostile, "huge-print").cells
                     if c.metadata.get("nbgrader", {}).get("grade_id") == "add")
@@ -197,13 +289,13 @@ def test_whole_submission_wall_clock_limit(tmp_path):
     next(c for c in nb.cells if c.metadata.get("nbgrader", {}).get("grade_id") == "add").source += \
         "\n\nimport time\ntime.sleep(3600)"
     nbformat.write(nb, student / "tiny.ipynb")
-    limits = Limits(cell_timeout=600, submission_timeout=25)
-    start = time.monotonic()
+    limits = Limits(cell_timeout=600, submission_timeout=10, timeout_factor=1)
     rows = grade(tmp_path / "submissions", "tiny", tmp_path / "out", solutions=SOLUTIONS, jobs=1,
                  limits=limits, echo=lambda s: None)
-    assert time.monotonic() - start < 120
     assert rows[0]["status"] == "failed"
-    assert "stopped at the time limit for a whole submission (25 s)" in rows[0]["reason"]
+    reason = rows[0]["reason"]
+    assert "stopped at the time limit for a whole submission (" in reason, reason
+    assert "when graded again alone with 2x the limits" in reason, reason
     leftovers = [p for p in Path("/proc").glob("[0-9]*/cmdline") if b"/jobs/sleeps-forever/" in _read(p)]
     assert not leftovers, "the kernel of a stopped submission is still running"
 

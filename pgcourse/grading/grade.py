@@ -347,7 +347,7 @@ def run_all(todo, book: ClassBook, jobs: int, submission_timeout: float, out: Pa
         timeouts, cells = [], {}
         kind, text = notes.get(student, (None, None))
         if failure:
-            status, reasons = "failed", [failure + (f" ({text})" if text else ""), *reasons]
+            status, reasons = "failed", [text if kind == "flag" else failure, *reasons]
         else:
             (logs / f"{sub.student}.log").write_text("\n".join(result.get("log", [])))
             found = tamper.read_autograded(Path(result["autograded"]))

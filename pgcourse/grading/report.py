@@ -17,7 +17,8 @@ from pathlib import Path
 
 
 def cell_stats(book, rows: list[dict]) -> list[dict]:
-    """Per graded cell: points, pass rate, mean, pending count and the most common failure."""
+    """Per graded cell: points, pass rate, mean, pending count and the most common failure
+    (among the graded submissions; the failed ones count as 0 in the pass rate)."""
     _, cells = book.notebook_cells()
     stats = []
     for name, points, manual in cells:
@@ -29,14 +30,14 @@ def cell_stats(book, rows: list[dict]) -> list[dict]:
                 continue
             info = book.students.get(r["student"], {})
             if info.get("status") == "failed":
-                failures["(not graded: " + info.get("reason", "").split(";")[0] + ")"] += 1
-                continue
+                continue  # not graded at all: listed with its reason under "Needs a look"
             facts = info.get("cells", {}).get(name, {})
             failures[facts.get("error") or "no error shown (partial credit or an earlier cell failed)"] += 1
         common, count = failures.most_common(1)[0] if failures else ("", 0)
         stats.append({"name": name, "points": points, "manual": manual, "n": len(rows),
                       "passed": sum(s >= points for s in scores), "mean": sum(scores) / max(1, len(scores)),
-                      "pending": pending, "failure": common, "failure_count": count})
+                      "pending": pending, "failure": common, "failure_count": count,
+                      "failures": failures.most_common(3)})
     return stats
 
 
@@ -135,10 +136,10 @@ def write_report(book, rows: list[dict], path: Path) -> None:
             body.append([st["name"], f"{st['points']:g}", "graded by hand", f"{st['mean']:.2f}",
                          f"{st['pending']} still to grade by hand"])
         else:
-            failure = f"{st['failure']} ({st['failure_count']})" if st["failure"] else ""
+            failure = "; ".join(f"{message} ({n})" for message, n in st["failures"])
             body.append([st["name"], f"{st['points']:g}", f"{st['passed']} of {st['n']} ({st['passed'] / max(1, st['n']):.0%})",
                          f"{st['mean']:.2f}", failure])
-    parts += ["<h2>Cells</h2>", _table(["cell", "points", "full marks", "mean", "most common failure (first line)"], body)]
+    parts += ["<h2>Cells</h2>", _table(["cell", "points", "full marks", "mean", "most common failures (first line, number of students)"], body)]
     attention = [[r["student"], r["status"], r["reason"]] for r in rows if r["status"] != "graded"]
     attention += [[r["student"], r["status"], r["reason"]] for r in rows
                   if r["status"] == "graded" and "time limit" in r["reason"]]
