@@ -1,7 +1,7 @@
 """A correct submission keeps its points when every core is busy.
 
 The fixture assignment ``tests/fixtures/grading/solutions/slow`` has one test cell that takes
-about a second of CPU on an idle machine. Graded with a 1 s default cell limit while two busy
+a few seconds of CPU on an idle machine. Graded with a 1 s default cell limit while two busy
 processes load both cores, it only passes because its limit comes from the reference run of
 the instructor notebook on the same loaded machine (pgcourse/grading/timing.py).
 """
