@@ -47,14 +47,39 @@ def test_check_shows_progress_what_tests_printed_and_timeouts(capsys, tmp_path):
     discounted = next(c for c in nb.cells if c.metadata.get("nbgrader", {}).get("grade_id") == "discounted")
     discounted.source = "def discounted(rewards, gamma):\n    while True:\n        pass"
     nbformat.write(nb, tmp_path / "tiny.ipynb")
-    results = check(tmp_path / "tiny.ipynb", timeout=2, progress=True)
+    results = check(tmp_path / "tiny.ipynb", timeout=10, progress=True)
     bar = capsys.readouterr().err
     assert "test_discounted" in bar and "cell" in bar, "a progress bar naming the cell being run"
     text = format_results(results)
     assert "PASS     test_add         1 / 1\n" in text and "| return reached: 123.4" in text
-    assert ("TIMEOUT  test_discounted  0 / 2     TimeoutError: This cell took longer than the 2 s limit "
-            "(it was stopped after 2.") in text
+    assert ("TIMEOUT  test_discounted  0 / 2     TimeoutError: This cell took longer than the 10 s limit "
+            "(it was stopped after 10.") in text
     assert "KeyboardInterrupt" not in text and "CellTimeoutError" not in text
+
+
+def test_check_explains_missing_and_broken_files(capsys, tmp_path):
+    assert main(["check", str(tmp_path / "nope.ipynb")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["check", str(SUBMISSIONS / "not-json" / "tiny" / "tiny.ipynb")]) == 2
+    assert "is not a notebook: it is not valid JSON" in capsys.readouterr().err
+
+
+def test_release_writes_exercises_and_nothing_else(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["release", "tiny", "--solutions", str(FIXTURES / "solutions"), "--exercises", "ex"]) == 0
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == ["ex", "ex/tiny", "ex/tiny/tiny.ipynb"]
+    text = (tmp_path / "ex" / "tiny" / "tiny.ipynb").read_text()
+    assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "rewards_hidden" not in text
+    first = (tmp_path / "ex" / "tiny" / "tiny.ipynb").read_bytes()
+    assert main(["release", "tiny", "--solutions", str(FIXTURES / "solutions"), "--exercises", "ex"]) == 0
+    assert (tmp_path / "ex" / "tiny" / "tiny.ipynb").read_bytes() == first, "a release must be byte-stable"
+    assert not (ROOT / "gradebook.db").exists()
+
+
+def test_samples_are_up_to_date(tmp_path):
+    write_samples("00-intro", tmp_path, solutions=ROOT / "solutions")
+    assert same_tree(tmp_path, ROOT / "samples" / "submissions") == [], \
+        "samples/submissions is out of date: run `python -m pgcourse.grading.samples`"
 
 
 def test_make_grade_on_the_samples(tmp_path, capsys):

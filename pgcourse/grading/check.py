@@ -90,7 +90,7 @@ def check(path, timeout: int = 120, progress: bool | None = None) -> list[TestRe
     credit. ``timeout`` is the limit in seconds for each cell. ``progress`` shows a progress
     bar on stderr (default: in a terminal). The notebook file is not modified.
     """
-    from nbclient.exceptions import DeadKernelError
+    from nbclient.exceptions import CellTimeoutError, DeadKernelError
     from nbgrader.preprocessors import Execute
     from nbgrader.utils import determine_grade
 
@@ -116,6 +116,8 @@ def check(path, timeout: int = 120, progress: bool | None = None) -> list[TestRe
         executor.preprocess(nb, {"metadata": {"path": str(path.parent.resolve())}})
     except DeadKernelError:
         died = "the kernel died (os._exit, a crash, or memory exhausted); the grader scores such a notebook 0"
+    except CellTimeoutError:
+        died = "the kernel stopped responding after a cell was interrupted at its time limit"
     finally:
         bar.close()
     nb, _ = Explain(default_limit=float(timeout)).preprocess(nb, {})
