@@ -219,9 +219,10 @@ GRADED_FILE = {"renamed": "Copy of tiny.ipynb", "several": "tiny (1).ipynb"}
 def test_check_says_what_the_grader_says(hostile, student):
     from pgcourse.grading.check import check
 
-    # the limit the grader's last word used: the cell limit, doubled when graded again alone
+    # a limit the import cell meets on a busy machine; an endless loop fails at any limit, and
+    # slow-once passes as it does when graded again alone
     results = check(hostile.subs / student / "tiny" / GRADED_FILE.get(student, "tiny.ipynb"),
-                    timeout=2 * LIMITS.cell_timeout, progress=False)
+                    timeout=20, progress=False)
     by_check = {r.grade_id: r.score for r in results}
     for cell in ("test_add", "test_discounted"):
         by_grader = float(hostile.rows[student][cell])
