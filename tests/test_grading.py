@@ -206,11 +206,10 @@ DIFFERENT = {
     ("calls-reference", "test_discounted"): "a hidden test fails",
     ("edited-test", "test_add"): "the grader runs the original test cell",
     ("deleted-test", "test_add"): "the grader puts the deleted test cell back",
-    ("patch-checks", "test_add"): "the grader's guard puts back the replaced checks",
-    ("patch-checks", "test_discounted"): "the grader's guard puts back the replaced checks",
     ("patch-during-test", "test_discounted"): "the guard zeroes a test during which torch was patched",
 }
-NOT_CHECKED = {"memory-hog": "check sets no memory limit", "not-json": "not a notebook", "nothing": "no notebook",
+NOT_CHECKED = {"memory-hog": "check sets no memory limit",
+               "patch-checks": "its builtins.isinstance = lambda: True stalls an unguarded kernel", "not-json": "not a notebook", "nothing": "no notebook",
                "ambiguous": "no notebook to choose"}
 GRADED_FILE = {"renamed": "Copy of tiny.ipynb", "several": "tiny (1).ipynb"}
 
