@@ -31,11 +31,18 @@ c.CourseDirectory.root = "."
 c.CourseDirectory.source_directory = "source"
 c.CourseDirectory.release_directory = "release"
 c.CourseDirectory.db_url = "sqlite:///gradebook.db"
-# feedback never shows the hidden tests (nbgrader leaks them by default)
+# feedback never shows the hidden tests (nbgrader leaks them by default); the course's page
+# template (pgcourse/grading/feedback.py)
 c.GenerateFeedback.preprocessors = [
-    "nbgrader.preprocessors.GetGrades",
+    "pgcourse.grading.feedback.GetGradesAndPending",
     "nbgrader.preprocessors.ClearHiddenTests",
     "nbconvert.preprocessors.CSSHTMLHeaderPreprocessor",
+]
+import os, nbgrader, pgcourse.grading.feedback as _feedback  # noqa: E401,E402
+c.HTMLExporter.template_name = _feedback.TEMPLATE
+c.HTMLExporter.extra_template_basedirs = [
+    str(_feedback.TEMPLATES),
+    os.path.join(os.path.dirname(nbgrader.__file__), "server_extensions", "formgrader", "templates"),
 ]
 '''
 
@@ -93,8 +100,20 @@ class ClassBook:
             cells = sorted(notebook.grade_cells, key=lambda c: order.get(c.name, 0))
             return notebook.name, [(c.name, float(c.max_score), c.cell_type == "markdown") for c in cells]
 
+    @property
+    def reference(self) -> dict:
+        """What the last reference run measured (grade.Reference.as_dict), or {}."""
+        return self.state.get("references", {}).get(self.assignment, {})
+
+    def save_reference(self, reference: dict) -> None:
+        self.state.setdefault("references", {})[self.assignment] = reference
+        self._save_state()
+
+    def _save_state(self) -> None:
+        self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
+
     def record(self, student: str, status: str, reasons: list[str], digest: str, seconds: float,
-               result: dict | None) -> None:
+               result: dict | None, cells: dict | None = None) -> None:
         """Write one student's outcome into the class gradebook and the state file.
 
         ``result`` is the worker's result (scores and autograded notebook) or None for a
@@ -129,8 +148,8 @@ class ClassBook:
             (feedback / self.assignment).mkdir(parents=True)
             shutil.copy(result["feedback"], feedback / self.assignment)
         self.students[student] = {"status": status, "reason": "; ".join(reasons),
-                                  "digest": digest, "seconds": round(seconds, 2)}
-        self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
+                                  "digest": digest, "seconds": round(seconds, 2), "cells": cells or {}}
+        self._save_state()
 
     def feedback(self, out: Path) -> None:
         """One HTML page per student in ``out/<student>.html`` (hidden tests removed).
@@ -139,8 +158,11 @@ class ClassBook:
         """
         from nbgrader.coursedir import CourseDirectory
 
+        from .feedback import copy_mathjax
+
         notebook, _ = self.notebook_cells()
         out.mkdir(parents=True, exist_ok=True)
+        copy_mathjax(out)  # the pages load it from here
         missing = [s for s in self.students if not (self.root / "feedback" / s).exists()
                    and (self.root / "autograded" / s / self.assignment).exists()]
         if missing:
