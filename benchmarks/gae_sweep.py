@@ -1,19 +1,21 @@
-"""A gamma x lambda sweep of A2C with GAE on CartPole-v1, stored for Chapter 6's heat map.
+"""A gamma x lambda sweep of GAE on whole episodes of CartPole-v1, stored for Chapter 6's heat map.
 
-Every cell of the grid trains ``pgcourse.algos.a2c`` with its default settings except ``gamma``
-and ``lam``, for a fixed budget of environment steps, on seeds 0, 1, ...; the deterministic policy
-is evaluated on 20 episodes every K iterations. One row per run is written to
-``book/data/gae_sweep.csv``:
+Every cell of the grid trains ``pgcourse.algos.vpg`` (batches of whole episodes, advantages by
+GAE(gamma, lam) with the fitted value function) with its default settings except ``gamma`` and
+``lam``, for a fixed budget of environment steps, on seeds 0, 1, ...  Whole episodes matter:
+A2C's short segments bootstrap at their end, which caps every look-ahead at the segment length
+whatever lambda is, and hides the trade-off the sweep is meant to show. One row per run is
+written to ``book/data/gae_sweep.csv``:
 
-    gamma, lam, seed, total_steps, eval_every,
-    final_return   mean evaluation return over the last fifth of the budget (the heat map)
-    best_return    best evaluation return
-    train_return   mean return of the training episodes that finished in the last fifth
-    wall_time      seconds of training (evaluations excluded)
+    gamma, lam, seed, total_steps,
+    final_return   mean return of the training episodes in the last fifth of the budget (the heat map)
+    mean_return    mean return of all training episodes (area under the learning curve)
+    wall_time      seconds of training
 
-    python benchmarks/gae_sweep.py [--seeds 5] [--steps 40000] [--jobs 1]
+    python benchmarks/gae_sweep.py [--seeds 6] [--steps 30000] [--jobs 1]
 
 Runs are independent and seeded, so ``--jobs`` (processes) changes only how long it takes.
+Chapter 6 re-runs two cells on seed 0 with :func:`run` and checks them against the file.
 """
 
 import argparse
@@ -23,36 +25,54 @@ import pathlib
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import numpy as np
 import pandas as pd
 
-from pgcourse.algos import a2c
+from pgcourse.algos import vpg
 from pgcourse.progress import progress
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "gae_sweep.csv"
-GAMMAS = (0.9, 0.95, 0.98, 0.99, 0.995, 1.0)
-LAMS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0)
-EVAL_EVERY = 8
+GAMMAS = (0.95, 0.98, 0.99, 1.0)
+LAMS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.98, 0.99, 1.0)
+SEEDS, STEPS = 6, 30_000
 
 
-def run(gamma, lam, seed, total_steps):
+def run(gamma, lam, seed, total_steps=STEPS):
     """Train one cell of the grid on one seed; return its row of the table."""
-    config = a2c.Config(gamma=gamma, lam=lam, total_steps=total_steps, eval_every=EVAL_EVERY)
-    _, history = a2c.train("CartPole-v1", config, seed=seed)
-    late = history[history["step"] >= 0.8 * total_steps]
+    _, history = vpg.train("CartPole-v1", vpg.Config(gamma=gamma, lam=lam, total_steps=total_steps), seed=seed)
+    late = history["step"] >= 0.8 * total_steps
+    # weight each batch by its number of episodes: the mean over episodes, not over batches
+    episodes = history["episodes"].to_numpy()
+    returns = history["mean_return"].to_numpy()
     return {
         "gamma": gamma, "lam": lam, "seed": seed, "total_steps": total_steps,
-        "eval_every": EVAL_EVERY,
-        "final_return": late["eval_return"].mean(),
-        "best_return": history["eval_return"].max(),
-        "train_return": late["mean_return"].mean(),
+        "final_return": np.average(returns[late], weights=episodes[late]),
+        "mean_return": np.average(returns, weights=episodes),
         "wall_time": history["wall_time"].iloc[-1],
     }
 
 
+def check(cells=((0.99, 0.0), (0.99, 0.98)), seed=0, csv=OUT):
+    """Re-run ``cells`` (gamma, lam) on ``seed`` and compare with the CSV; raise if they differ."""
+    stored = pd.read_csv(csv)
+    rows = []
+    for gamma, lam in cells:
+        live = run(gamma, lam, seed, int(stored["total_steps"].iloc[0]))
+        cached = stored[(stored["gamma"] == gamma) & (stored["lam"] == lam) & (stored["seed"] == seed)]
+        columns = ["final_return", "mean_return"]
+        if len(cached) != 1 or not np.allclose(cached[columns].to_numpy(float)[0],
+                                               [live[c] for c in columns], rtol=1e-8, atol=0):
+            raise RuntimeError(f"{csv.name} is out of date for gamma={gamma}, lam={lam} (seed {seed}): "
+                               "rerun python benchmarks/gae_sweep.py")
+        rows.append({"gamma": gamma, "lam": lam, "final return (live)": live["final_return"],
+                     "final return (stored)": cached["final_return"].item()})
+    return pd.DataFrame(rows)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--steps", type=int, default=40_000, help="budget of every run")
+    parser.add_argument("--seeds", type=int, default=SEEDS)
+    parser.add_argument("--steps", type=int, default=STEPS, help="budget of every run")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
     args = parser.parse_args()
@@ -66,7 +86,7 @@ def main():
         rows = [f.result() for f in progress(futures, total=len(futures), desc="gae sweep")]
     table = pd.DataFrame(rows).sort_values(["gamma", "lam", "seed"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(args.out, index=False, float_format="%.6g")
+    table.to_csv(args.out, index=False, float_format="%.10g")
     print(table.pivot_table(index="gamma", columns="lam", values="final_return").round(0))
     print(f"wrote {len(table)} rows to {args.out} in {time.perf_counter() - start:.0f} s")
 

@@ -6,7 +6,8 @@ in the weights psi_t: plain REINFORCE (Algorithm 2, G_t), REINFORCE with normali
 advantages, A_t = G_t - V_phi(s_t) (Algorithm 5, ``vpg`` with ``lam=None``), and ``vpg`` with its
 defaults (generalised advantage estimates, lam = 0.95). Small batches make the estimates noisy,
 which is where baselines matter. Writes ``benchmarks/reinforce_vs_vpg.csv`` (method, seed,
-step, mean_return, wall_time), which Chapter 4 plots.
+step, mean_return, wall_time), which Chapter 4 plots after checking seed 0 against a live run
+(``check``).
 
     python benchmarks/reinforce_vs_vpg.py [--seeds 10] [--steps 60000]
 """
@@ -25,10 +26,16 @@ METHODS = {
     "VPG defaults (GAE, lam=0.95)": (vpg, dict(**BATCH)),
 }
 OUT = pathlib.Path(__file__).with_suffix(".csv")
+STEPS = 60_000
 
 
 def main():
-    learning_curves.run(METHODS, OUT, __doc__.splitlines()[0], default_steps=60_000)
+    learning_curves.run(METHODS, OUT, __doc__.splitlines()[0], default_steps=STEPS)
+
+
+def check(seed=0):
+    """Re-run ``seed`` of every method and compare with the CSV (raises if it is out of date)."""
+    return learning_curves.check(METHODS, OUT, STEPS, seed)
 
 
 if __name__ == "__main__":
