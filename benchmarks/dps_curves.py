@@ -12,11 +12,25 @@ import argparse
 import pathlib
 import time
 
+import numpy as np
 import pandas as pd
 
 from pgcourse import dps
 
 OUT = pathlib.Path(__file__).with_name("dps_curves.csv")
+
+
+def check(seed=0, csv=OUT):
+    """Re-run ``seed`` of every method and compare with the CSV; raise if it is out of date."""
+    curves = pd.read_csv(csv)
+    for method in dps.DPS_METHODS:
+        _, history = dps.train_cartpole(method, seed=seed)
+        cached = curves[(curves.method == method) & (curves.seed == seed)].dropna(axis=1, how="all")
+        fresh = history.drop(columns="wall_time")
+        same = len(cached) == len(fresh) and np.allclose(
+            cached[fresh.columns].to_numpy(float), fresh.to_numpy(float), equal_nan=True)
+        if not same:
+            raise RuntimeError(f"{csv.name} is out of date for {method}: rerun python benchmarks/dps_curves.py")
 
 
 def main():
