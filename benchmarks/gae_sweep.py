@@ -12,7 +12,7 @@ written to ``book/data/gae_sweep.csv``:
     mean_return    mean return of all training episodes (area under the learning curve)
     wall_time      seconds of training
 
-    python benchmarks/gae_sweep.py [--seeds 10] [--steps 30000] [--jobs 1]
+    python benchmarks/gae_sweep.py [--seeds 8] [--steps 30000] [--jobs 1]
 
 Runs are independent and seeded, so ``--jobs`` (processes) changes only how long it takes.
 Chapter 6 re-runs two cells on seed 0 with :func:`run` and checks them against the file.
@@ -34,7 +34,7 @@ from pgcourse.progress import progress
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "gae_sweep.csv"
 GAMMAS = (0.95, 0.98, 0.99, 1.0)
 LAMS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.98, 0.99, 1.0)
-SEEDS, STEPS = 10, 30_000
+SEEDS, STEPS = 8, 30_000
 
 
 def run(gamma, lam, seed, total_steps=STEPS):
