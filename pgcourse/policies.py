@@ -189,3 +189,30 @@ def make_policy(observation_space, action_space, hidden=(64, 64), **kwargs):
     if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) == 1:
         return GaussianMLP(obs_dim, action_space.shape[0], hidden, **kwargs)
     raise ValueError(f"action_space must be Discrete or a flat Box, got {action_space}")
+
+
+class QMLP(nn.Module):
+    """Q_phi(s, a): a multilayer perceptron of the concatenated (s, a), returned with shape (...,).
+
+    The critic of the deterministic policy gradient (Chapter 9): the actor follows dQ/da, so Q
+    must be a smooth function of the action, hence ReLU layers on [s, a] rather than one output
+    per discrete action.
+    """
+
+    def __init__(self, obs_dim, act_dim, hidden=(64, 64), activation=nn.ReLU):
+        super().__init__()
+        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation)
+
+    def forward(self, obs, action):
+        return self.net(torch.cat([_as_tensor(obs), _as_tensor(action)], dim=-1)).squeeze(-1)
+
+
+@torch.no_grad()
+def polyak_update(target, source, xi):
+    """Soft target update phi' <- (1 - xi) phi' + xi phi, parameter by parameter, in place.
+
+    ``xi`` = 1 copies ``source`` into ``target``; a small xi (DDPG: 0.005) makes the target a
+    slowly moving average, so the TD target does not chase the critic it trains.
+    """
+    for p_target, p in zip(target.parameters(), source.parameters()):
+        p_target.lerp_(p, xi)

@@ -13,6 +13,7 @@ _MODULES = {
     "reinforce": "pgcourse.algos.reinforce",
     "vpg": "pgcourse.algos.vpg",
     "a2c": "pgcourse.algos.a2c",
+    "ddpg": "pgcourse.algos.ddpg",
 }
 
 

@@ -6,6 +6,7 @@ id                                        class                                 
 ``pgcourse/Chain-v0``                     :class:`pgcourse.envs.chain.ChainEnv`      100 steps
 ``pgcourse/AliasedGridworld-v0``          :class:`~.gridworld.AliasedGridworldEnv`   100 steps
 ``pgcourse/RockPaperScissors-v0``         :class:`~.rps.RockPaperScissorsEnv`        100 rounds
+``pgcourse/PointMass-v0``                 :class:`~.pointmass.PointMassEnv`          100 steps
 ========================================  =========================================  ============
 
 Use them like any gymnasium environment::
@@ -30,6 +31,8 @@ _ENVIRONMENTS = {
     "pgcourse/Chain-v0": ("pgcourse.envs.chain:ChainEnv", 100),
     "pgcourse/AliasedGridworld-v0": ("pgcourse.envs.gridworld:AliasedGridworldEnv", 100),
     "pgcourse/RockPaperScissors-v0": ("pgcourse.envs.rps:RockPaperScissorsEnv", 100),
+    # differentiable: its dynamics are also the torch function pointmass.model_step (Chapter 9)
+    "pgcourse/PointMass-v0": ("pgcourse.envs.pointmass:PointMassEnv", 100),
 }
 
 for _env_id, (_entry_point, _max_steps) in _ENVIRONMENTS.items():
