@@ -14,6 +14,10 @@ _MODULES = {
     "vpg": "pgcourse.algos.vpg",
     "a2c": "pgcourse.algos.a2c",
     "ddpg": "pgcourse.algos.ddpg",
+    # the three SVGs share one module; "module:name" is an object with Config, train, DEFAULT_ENV
+    "svg0": "pgcourse.algos.svg:svg0",
+    "svg1": "pgcourse.algos.svg:svg1",
+    "svginf": "pgcourse.algos.svg:svginf",
 }
 
 
@@ -22,7 +26,9 @@ def get(name):
     if name not in _MODULES:
         known = ", ".join(sorted(_MODULES)) or "none yet"
         raise ValueError(f"unknown algorithm {name!r}; known algorithms: {known}")
-    return importlib.import_module(_MODULES[name])
+    module, _, attribute = _MODULES[name].partition(":")
+    module = importlib.import_module(module)
+    return getattr(module, attribute) if attribute else module
 
 
 ALGORITHMS = tuple(_MODULES)

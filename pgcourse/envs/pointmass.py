@@ -86,6 +86,18 @@ def lqr(horizon=HORIZON):
     return np.array(gains[::-1]), -float(np.trace(P @ second_moment) + c)
 
 
+def lqr_policy():
+    """The stationary LQR controller a = -K s (K the gain at the start of the horizon) as a torch
+    function of observations, to evaluate next to a learned policy on the same episodes; it differs
+    from the time-varying optimum only in the last steps, where K_t shrinks to 0."""
+    gain = torch.as_tensor(lqr()[0][0].T, dtype=torch.float32)  # (2, 1)
+
+    def policy(obs):
+        return -torch.as_tensor(obs, dtype=torch.float32) @ gain
+
+    return policy
+
+
 class PointMassEnv(gym.Env):
     """The point mass of the module docstring as a gymnasium environment.
 
@@ -94,6 +106,7 @@ class PointMassEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    model_step = staticmethod(model_step)  # the same dynamics and reward as a torch function
 
     def __init__(self):
         # |a| <= 1 keeps |v| <= 20.5 and |x| <= 107 within 100 steps: the bounds are never met

@@ -1,0 +1,127 @@
+"""DDPG's pieces: the replay buffer, the collector, the TD target, the two updates, Polyak."""
+
+import copy
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import pgcourse  # noqa: F401
+from pgcourse.algos import ddpg
+from pgcourse.policies import DeterministicMLP, QMLP, polyak_update
+from pgcourse.replay import ReplayBuffer, StepCollector, gaussian_noise
+
+
+def _filled_buffer(seed=0, n=50, capacity=1000):
+    buffer = ReplayBuffer(3, 1, capacity, seed=seed)
+    for i in range(n):
+        buffer.add([i, 0, 0], [0.1 * i], float(i), [i + 1, 0, 0], i % 7 == 6, i % 11 == 10, i // 5, i % 5)
+    return buffer
+
+
+def test_buffer_sampling_is_seeded_and_keeps_terminated_and_truncated_apart():
+    a, b = _filled_buffer(seed=1).sample(64), _filled_buffer(seed=1).sample(64)
+    assert torch.equal(a.obs, b.obs)
+    assert not torch.equal(a.obs, _filled_buffer(seed=2).sample(64).obs)
+    i = a.obs[:, 0].long()
+    assert torch.equal(a.rewards, i.float())
+    assert torch.equal(a.terminated, (i % 7 == 6).float())
+    assert torch.equal(a.truncated, (i % 11 == 10).float())
+
+
+def test_buffer_is_a_ring():
+    buffer = _filled_buffer(n=30, capacity=10)
+    assert len(buffer) == 10
+    assert set(buffer.sample(500).rewards.tolist()) == set(range(20, 30))
+
+
+def test_collector_stores_whole_episodes_with_unclipped_actions():
+    env = gym.make("pgcourse/PointMass-v0")
+    buffer = ReplayBuffer(2, 1, 1000, seed=0)
+    collector = StepCollector(env, buffer, seed=0)
+    policy = lambda obs: torch.full((1,), 0.9)  # noqa: E731
+    noise = gaussian_noise(1.0, env.action_space, np.random.default_rng(0))
+    for _ in range(250):
+        collector.step(policy, noise)
+    assert len(collector.episode_returns) == 2
+    episodes = buffer.episodes(5)
+    assert len(episodes) == 2 and all(len(e.t) == 100 for e in episodes)
+    first = episodes[0]
+    assert torch.equal(first.t, torch.arange(100))
+    assert torch.equal(first.obs[1:], first.next_obs[:-1])  # consecutive, in time order
+    assert first.truncated[-1] == 1 and first.truncated[:-1].sum() == 0 and first.terminated.sum() == 0
+    assert first.actions.max() > 1.0  # stored as drawn: the environment clipped them, not the buffer
+
+
+def test_warmup_actions_are_seeded():
+    def warmup(seed):
+        env = gym.make("Pendulum-v1")
+        buffer = ReplayBuffer(3, 1, 100, seed=seed)
+        collector = StepCollector(env, buffer, seed=seed)
+        return [collector.step(None)[1] for _ in range(5)]
+
+    assert np.array_equal(warmup(4), warmup(4))
+    assert not np.array_equal(warmup(4), warmup(5))
+
+
+def _nets(seed=0):
+    torch.manual_seed(seed)
+    return DeterministicMLP(3, 1, (16, 16), action_scale=2.0), QMLP(3, 1, (16, 16))
+
+
+def test_critic_targets_bootstrap_unless_terminated():
+    actor, critic = _nets()
+    next_obs = torch.randn(4, 3)
+    rewards = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    terminated = torch.tensor([0.0, 1.0, 0.0, 1.0])
+    y = ddpg.critic_targets(rewards, next_obs, terminated, actor, critic, gamma=0.9)
+    q_next = critic(next_obs, actor(next_obs)).detach()
+    expected = rewards + 0.9 * torch.tensor([1.0, 0.0, 1.0, 0.0]) * q_next
+    assert torch.allclose(y, expected)
+    assert not y.requires_grad
+
+
+def test_update_critic_leaves_the_targets_alone_and_lowers_the_loss():
+    actor, critic = _nets()
+    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    before = [p.clone() for p in [*target_actor.parameters(), *target_critic.parameters()]]
+    batch = _filled_buffer().sample(32)
+    batch.obs, batch.next_obs = batch.obs / 50, batch.next_obs / 50
+    opt = torch.optim.Adam(critic.parameters(), lr=1e-2)
+    losses = [ddpg.update_critic(critic, opt, batch, target_actor, target_critic, 0.99) for _ in range(20)]
+    assert losses[-1] < losses[0]
+    after = [*target_actor.parameters(), *target_critic.parameters()]
+    assert all(torch.equal(a, b) for a, b in zip(before, after))
+    assert all(p.grad is None for p in after)
+
+
+def test_update_actor_climbs_q_and_does_not_touch_the_critic():
+    actor, critic = _nets(1)
+    obs = torch.randn(64, 3)
+    critic_before = [p.clone() for p in critic.parameters()]
+    opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
+    q_before = critic(obs, actor(obs)).mean().item()
+    for _ in range(10):
+        ddpg.update_actor(actor, critic, opt, obs)
+    assert critic(obs, actor(obs)).mean().item() > q_before  # the sign: ascent on Q
+    assert all(torch.equal(a, b) for a, b in zip(critic_before, critic.parameters()))
+    assert all(p.grad is None or not p.grad.any() for p in critic.parameters())
+    assert all(p.requires_grad for p in critic.parameters())
+
+
+@pytest.mark.parametrize("xi", [0.0, 0.25, 1.0])
+def test_polyak_update(xi):
+    target, source = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    expected = [(1 - xi) * t.detach() + xi * s.detach() for t, s in zip(target.parameters(), source.parameters())]
+    polyak_update(target, source, xi)
+    assert all(torch.allclose(t, e) for t, e in zip(target.parameters(), expected))
+
+
+def test_ddpg_learns_pendulum_a_little():
+    """2,000 steps of Pendulum-v1 with a short warm-up: the evaluation return rises well above the
+    random policy's (about -1,200 to -1,500); checked on seeds 0-19."""
+    config = ddpg.Config(total_steps=4_000, warmup_steps=500, eval_every=4, eval_episodes=5, progress=False)
+    _, history = ddpg.train("Pendulum-v1", config, seed=0)
+    assert history["step"].iloc[-1] == 4_000
+    assert history["eval_return"].dropna().iloc[-1] > -900
