@@ -42,6 +42,7 @@ and ``DEFAULT_ENV`` like the algorithm modules.
 import copy
 import dataclasses
 import time
+from collections.abc import Callable
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -268,6 +269,8 @@ class InfConfig:
     """Gradient steps on the same frozen noise (the model re-simulates the episodes each time)."""
     hidden: tuple = (32, 32)
     """Hidden layer widths of the policy mean."""
+    model: Callable | None = None
+    """Replaces the environment's ``model_step`` (e.g. a wrong model, to measure the bias it causes)."""
     eval_every: int = 0
     """Evaluate the mean action every this many iterations (0: never)."""
     eval_episodes: int = 20
@@ -289,7 +292,7 @@ def train_svginf(env_id, config=InfConfig(), seed=0):
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     env = gym.make(env_id)
-    model_step = getattr(env.unwrapped, "model_step", None)
+    model_step = config.model or getattr(env.unwrapped, "model_step", None)
     if model_step is None:
         raise ValueError(f"{env_id} has no differentiable model_step; SVG(inf) needs one")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]

@@ -1,0 +1,65 @@
+"""Learning curves of Chapter 9: pathwise learners on Pendulum-v1 and on the point mass.
+
+    python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000]
+
+Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults.  pgcourse/PointMass-v0: SVG(inf),
+DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
+Every run is evaluated every 1,000 environment steps on 10 episodes of its deterministic policy;
+writes ``benchmarks/pathwise_curves.csv`` with one row per evaluation: env, method, seed, step,
+eval_return, wall_time.  Chapter 9 plots it and reruns a prefix of seed 0 of each method.
+"""
+
+import argparse
+import pathlib
+
+import pandas as pd
+
+import pgcourse  # noqa: F401
+from pgcourse.algos import a2c, ddpg, svg
+
+OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
+EVAL_EPISODES = 10
+
+
+def configs(steps):
+    """(env, method) -> (train function, config); every config evaluates every 1,000 steps."""
+    common = dict(total_steps=steps, eval_episodes=EVAL_EPISODES, progress=False)
+    return {
+        ("Pendulum-v1", "ddpg"): (ddpg.train, ddpg.Config(eval_every=1, **common)),
+        ("Pendulum-v1", "svg0"): (svg.train_svg0, svg.Config(eval_every=1, **common)),
+        ("Pendulum-v1", "svg1"): (svg.train_svg1, svg.Config(eval_every=1, **common)),
+        # 4 episodes of 100 steps per iteration: evaluate every 3 iterations (1,200 steps)
+        ("pgcourse/PointMass-v0", "svginf"): (svg.train_svginf, svg.InfConfig(eval_every=3, **common)),
+        ("pgcourse/PointMass-v0", "ddpg"): (ddpg.train, ddpg.Config(eval_every=1, warmup_steps=500, **common)),
+        # 8 x 16 = 128 steps per iteration: evaluate every 8 iterations (1,024 steps)
+        ("pgcourse/PointMass-v0", "a2c"): (a2c.train, a2c.Config(eval_every=8, **common)),
+    }
+
+
+def run_one(env, method, seed, steps):
+    """The evaluation rows of one run, as a DataFrame."""
+    train, config = configs(steps)[(env, method)]
+    _, history = train(env, config, seed=seed)
+    rows = history.dropna(subset=["eval_return"])[["step", "eval_return", "wall_time"]]
+    return rows.assign(env=env, method=method, seed=seed).reset_index(drop=True)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--steps", type=int, default=20_000)
+    args = p.parse_args()
+    frames = []
+    for seed in range(args.seeds):
+        for env, method in configs(args.steps):
+            rows = run_one(env, method, seed, args.steps)
+            frames.append(rows)
+            print(f"{env:22s} {method:7s} seed {seed}: final evaluation {rows.eval_return.iloc[-1]:8.1f}, "
+                  f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
+    columns = ["env", "method", "seed", "step", "eval_return", "wall_time"]
+    pd.concat(frames)[columns].to_csv(OUT, index=False, float_format="%.6g")
+    print(f"wrote {OUT}")
+
+
+if __name__ == "__main__":
+    main()
