@@ -10,4 +10,6 @@ chapters:
   - file: book/05-actor-critic
   - file: book/06-gae
   - file: book/07-reward-shaping
+  - file: book/09-pathwise
+  - file: book/10-open-problems
   - file: book/bibliography
