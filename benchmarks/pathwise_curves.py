@@ -4,7 +4,9 @@
 
 Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults.  pgcourse/PointMass-v0: SVG(inf),
 DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
-Every run is evaluated every 1,000 environment steps on 10 episodes of its deterministic policy;
+Every run is evaluated every 1,000 environment steps (A2C: 1,024) on 10 fresh episodes of its
+deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of seed s uses
+``evaluation_seed(s, k)``);
 writes ``benchmarks/pathwise_curves.csv`` with one row per evaluation: env, method, seed, step,
 eval_return, wall_time.  Chapter 9 plots it and reruns a prefix of seed 0 of each method.
 """
@@ -22,17 +24,17 @@ EVAL_EPISODES = 10
 
 
 def configs(steps):
-    """(env, method) -> (train function, config); every config evaluates every 1,000 steps."""
-    common = dict(total_steps=steps, eval_episodes=EVAL_EPISODES, progress=False)
+    """(env, method) -> (train function, config); evaluations every 1,000 steps (A2C: 1,024)."""
+    common = dict(total_steps=steps, eval_every_steps=1_000, eval_episodes=EVAL_EPISODES, progress=False)
     return {
-        ("Pendulum-v1", "ddpg"): (ddpg.train, ddpg.Config(eval_every=1, **common)),
-        ("Pendulum-v1", "svg0"): (svg.train_svg0, svg.Config(eval_every=1, **common)),
-        ("Pendulum-v1", "svg1"): (svg.train_svg1, svg.Config(eval_every=1, **common)),
-        # 4 episodes of 100 steps per iteration: evaluate every 3 iterations (1,200 steps)
-        ("pgcourse/PointMass-v0", "svginf"): (svg.train_svginf, svg.InfConfig(eval_every=3, **common)),
-        ("pgcourse/PointMass-v0", "ddpg"): (ddpg.train, ddpg.Config(eval_every=1, warmup_steps=500, **common)),
-        # 8 x 16 = 128 steps per iteration: evaluate every 8 iterations (1,024 steps)
-        ("pgcourse/PointMass-v0", "a2c"): (a2c.train, a2c.Config(eval_every=8, **common)),
+        ("Pendulum-v1", "ddpg"): (ddpg.train, ddpg.Config(**common)),
+        ("Pendulum-v1", "svg0"): (svg.train_svg0, svg.Config(**common)),
+        ("Pendulum-v1", "svg1"): (svg.train_svg1, svg.Config(**common)),
+        # 4 episodes of 100 steps per iteration: evaluations at 1,200, 2,000, 3,200, 4,000, ...
+        ("pgcourse/PointMass-v0", "svginf"): (svg.train_svginf, svg.InfConfig(**common)),
+        ("pgcourse/PointMass-v0", "ddpg"): (ddpg.train, ddpg.Config(warmup_steps=500, **common)),
+        # 8 x 16 = 128 steps per iteration: every 8 iterations is 1,024 steps
+        ("pgcourse/PointMass-v0", "a2c"): (a2c.train, a2c.Config(**{**common, "eval_every_steps": 1024})),
     }
 
 
@@ -41,6 +43,7 @@ def run_one(env, method, seed, steps):
     train, config = configs(steps)[(env, method)]
     _, history = train(env, config, seed=seed)
     rows = history.dropna(subset=["eval_return"])[["step", "eval_return", "wall_time"]]
+    rows = rows.assign(k=range(len(rows)))  # the index of the evaluation (its episodes' seed)
     return rows.assign(env=env, method=method, seed=seed).reset_index(drop=True)
 
 
@@ -56,7 +59,7 @@ def main():
             frames.append(rows)
             print(f"{env:22s} {method:7s} seed {seed}: final evaluation {rows.eval_return.iloc[-1]:8.1f}, "
                   f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
-    columns = ["env", "method", "seed", "step", "eval_return", "wall_time"]
+    columns = ["env", "method", "seed", "k", "step", "eval_return", "wall_time"]
     pd.concat(frames)[columns].to_csv(OUT, index=False, float_format="%.6g")
     print(f"wrote {OUT}")
 

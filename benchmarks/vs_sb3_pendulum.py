@@ -3,7 +3,7 @@
     python benchmarks/vs_sb3_pendulum.py [--seeds 0 1 2] [--algos pgcourse-ddpg sb3-td3 sb3-ddpg]
 
 Every run is evaluated the same way, every 1,000 environment steps: the mean return of 20
-episodes of the deterministic policy from fixed evaluation seeds (:func:`pgcourse.rollout.evaluate`);
+fresh episodes of the deterministic policy each time (:class:`pgcourse.history.PolicyEvaluation`);
 a run is "solved" at the first evaluation >= -200 and stops there, or gives up at 30,000 steps.
 Time is training time only (evaluations excluded), with one torch thread.  Seeds are interleaved
 (seed 0 of every algorithm, then seed 1, ...), so a change in the machine's load affects all
@@ -23,7 +23,7 @@ import torch
 
 import pgcourse  # noqa: F401
 from pgcourse.algos import ddpg
-from pgcourse.rollout import evaluate, make_vec_env
+from pgcourse.history import PolicyEvaluation
 
 ENV = "Pendulum-v1"
 GOAL = -200.0
@@ -45,7 +45,7 @@ ZOO_NOISE_STD = 0.1  # noise_type: normal
 
 
 def run_pgcourse(seed):
-    config = ddpg.Config(total_steps=MAX_STEPS, eval_every=EVAL_EVERY // ddpg.Config.steps_per_iteration,
+    config = ddpg.Config(total_steps=MAX_STEPS, eval_every_steps=EVAL_EVERY,
                          eval_episodes=EVAL_EPISODES, stop_return=GOAL, progress=False)
     _, history = ddpg.train(ENV, config, seed=seed)
     solved = history[history["eval_return"] >= GOAL]
@@ -64,19 +64,20 @@ def run_sb3(algo_name, seed):
     n_actions = env.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(n_actions), ZOO_NOISE_STD * np.ones(n_actions))
     model = algo("MlpPolicy", env, action_noise=noise, seed=seed, device="cpu", verbose=0, **ZOO_PENDULUM)
-    eval_envs = make_vec_env(ENV, EVAL_EPISODES)
+    evaluator = PolicyEvaluation(ENV, EVAL_EPISODES, seed)  # the same episodes as pgcourse's run
 
     def policy(obs):  # the deterministic actor, as pgcourse's evaluate expects
         action, _ = model.predict(obs.numpy(), deterministic=True)
         return torch.as_tensor(action)
 
-    wall, steps, best = 0.0, 0, -np.inf
+    wall, steps, best, k = 0.0, 0, -np.inf, 0
     while steps < MAX_STEPS:
         start = time.perf_counter()
         model.learn(EVAL_EVERY, reset_num_timesteps=False)
         wall += time.perf_counter() - start
         steps = model.num_timesteps
-        score = evaluate(eval_envs, policy, EVAL_EPISODES, seed=10_000 + seed)
+        score = evaluator(policy, k)
+        k += 1
         best = max(best, score)
         if score >= GOAL:
             return steps, wall, score

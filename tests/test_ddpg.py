@@ -121,7 +121,7 @@ def test_polyak_update(xi):
 def test_ddpg_learns_pendulum_a_little():
     """5,000 steps of Pendulum-v1 with a short warm-up lift the evaluation return above -1,000 (the
     untrained policy scores about -1,200 to -1,500); checked on seeds 0-19, the worst -922."""
-    config = ddpg.Config(total_steps=5_000, warmup_steps=500, eval_every=5, eval_episodes=5, progress=False)
+    config = ddpg.Config(total_steps=5_000, warmup_steps=500, eval_every_steps=5_000, eval_episodes=5, progress=False)
     _, history = ddpg.train("Pendulum-v1", config, seed=0)
     assert history["step"].iloc[-1] == 5_000
     assert history["eval_return"].dropna().iloc[-1] > -1_000

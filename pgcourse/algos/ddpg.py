@@ -29,15 +29,16 @@ networks (64-64), a short random warm-up (1,000 steps), a large step size for th
 ``benchmarks/vs_sb3_pendulum.py`` for the comparison with Stable-Baselines3.
 """
 
+import contextlib
 import copy
 import dataclasses
-import time
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from pgcourse.algos.history import History
+from pgcourse.algos.run import RunConfig, torch_scope
+from pgcourse.history import History, PolicyEvaluation
 from pgcourse.policies import DeterministicMLP, QMLP, polyak_update
 from pgcourse.replay import ReplayBuffer, StepCollector, gaussian_noise
 
@@ -45,11 +46,13 @@ DEFAULT_ENV = "Pendulum-v1"
 
 
 @dataclasses.dataclass
-class Config:
-    """Settings of DDPG; the defaults are for Pendulum-v1 (see the module docstring)."""
+class Config(RunConfig):
+    """Settings of DDPG; the defaults are for Pendulum-v1 (see the module docstring).  The
+    settings every algorithm has (``eval_every_steps``, ``eval_episodes``, ``stop_return``,
+    ``progress``) come from :class:`pgcourse.algos.run.RunConfig`."""
 
     total_steps: int = 30_000
-    """Environment steps to train for."""
+    """Environment steps to train for (the budget of the Pendulum goal, instead of 100,000)."""
     gamma: float = 0.99
     """Discount of the TD target."""
     actor_lr: float = 1e-3
@@ -69,15 +72,8 @@ class Config:
     hidden: tuple = (64, 64)
     """Hidden layer widths of the actor and of the critic."""
     steps_per_iteration: int = 1_000
-    """Environment steps per row of the history (one gradient step per environment step)."""
-    eval_every: int = 0
-    """Evaluate the deterministic policy every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation (column ``eval_return``)."""
-    stop_return: float | None = None
-    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
+    """Environment steps per row of the history (one gradient step per environment step); keep
+    ``eval_every_steps`` a multiple of it, since evaluations happen when a row is logged."""
 
 
 def critic_targets(rewards, next_obs, terminated, target_actor, target_critic, gamma):
@@ -131,57 +127,71 @@ def make_networks(env, hidden):
     return DeterministicMLP(obs_dim, act_dim, hidden, action_scale=scale), QMLP(obs_dim, act_dim, hidden)
 
 
+@contextlib.contextmanager
+def off_policy_run(name, env_id, config, seed):
+    """Set up an off-policy run: yields ``(env, history)``, one environment stepped a transition at a
+    time and the :class:`~pgcourse.history.History` with its evaluations on fresh episodes.
+
+    Inside, torch is single-threaded and seeded with ``seed`` (both restored on exit, see
+    :func:`pgcourse.algos.run.torch_scope`); the environments are closed on exit.
+    """
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(torch_scope(seed))
+        env = gym.make(env_id)
+        stack.callback(env.close)
+        evaluator = None
+        if config.eval_every_steps:
+            evaluator = stack.enter_context(PolicyEvaluation(env_id, config.eval_episodes, seed))
+        history = History(config.total_steps, evaluator, config.eval_every_steps, config.stop_return,
+                          desc=f"{name} {env_id}", progress_bar=config.progress)
+        stack.callback(history.bar.close)
+        yield env, history
+
+
 def train(env_id, config=Config(), seed=0):
     """Train DDPG; return ``(actor, history)``.
 
-    ``history`` has one row per ``steps_per_iteration`` environment steps: ``step``,
-    ``mean_return`` (of the episodes that finished in the iteration, NaN if none), ``wall_time``
-    (seconds of training, evaluations excluded), ``critic_loss``, ``actor_loss`` (means over the
-    iteration's updates, NaN during the warm-up), ``q_mean`` (mean Q(s, mu(s)) of the last
-    minibatch) and ``eval_return`` when evaluating.
+    ``history`` has one row per ``steps_per_iteration`` environment steps: ``iteration``, ``step``,
+    ``mean_return`` (of the episodes that finished in the iteration, NaN if none), ``critic_loss``,
+    ``actor_loss`` (means over the iteration's updates, NaN during the warm-up), ``q_mean`` (mean
+    Q(s, mu(s)) of the last minibatch), ``episodes``, ``wall_time`` (seconds of training,
+    evaluations excluded) and ``eval_return`` when an evaluation was due.
     """
-    torch.set_num_threads(1)  # small networks run fastest single-threaded
-    torch.manual_seed(seed)
-    env = gym.make(env_id)
-    if not isinstance(env.action_space, gym.spaces.Box):
-        raise ValueError("DDPG needs a continuous (Box) action space")
-    actor, critic = make_networks(env, config.hidden)
-    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
-    buffer = ReplayBuffer(env.observation_space.shape[0], env.action_space.shape[0], config.buffer_size, seed=seed)
-    collector = StepCollector(env, buffer, seed=seed)
-    noise = gaussian_noise(config.noise_sigma, env.action_space, np.random.default_rng(seed + 1))
+    with off_policy_run("ddpg", env_id, config, seed) as (env, history):
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ValueError("DDPG needs a continuous (Box) action space")
+        actor, critic = make_networks(env, config.hidden)
+        target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+        actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)
+        critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, seed=seed)
+        collector = StepCollector(env, buffer, seed=seed)
+        noise = gaussian_noise(config.noise_sigma, env.action_space, np.random.default_rng(seed + 1))
 
-    history = History("ddpg", env_id, config, seed)
-    wall = 0.0
-    while not history.done(collector.total_steps):
-        start = time.perf_counter()
-        finished = len(collector.episode_returns)
-        c_losses, a_losses = [], []
-        for _ in range(config.steps_per_iteration):
-            warm = collector.total_steps < config.warmup_steps
-            collector.step(None if warm else actor, noise)
-            if collector.total_steps < config.warmup_steps:
-                continue
-            batch = buffer.sample(config.batch_size)
-            c_losses.append(update_critic(critic, critic_opt, batch, target_actor, target_critic, config.gamma))
-            a_losses.append(update_actor(actor, critic, actor_opt, batch.obs))
-            polyak_update(target_critic, critic, config.xi)
-            polyak_update(target_actor, actor, config.xi)
-        wall += time.perf_counter() - start
+        while not history.done(collector.total_steps):
+            finished = len(collector.episode_returns)
+            c_losses, a_losses = [], []
+            for _ in range(config.steps_per_iteration):
+                warm = collector.total_steps < config.warmup_steps
+                collector.step(None if warm else actor, noise)
+                if collector.total_steps < config.warmup_steps:
+                    continue
+                batch = buffer.sample(config.batch_size)
+                c_losses.append(update_critic(critic, critic_opt, batch, target_actor, target_critic, config.gamma))
+                a_losses.append(update_actor(actor, critic, actor_opt, batch.obs))
+                polyak_update(target_critic, critic, config.xi)
+                polyak_update(target_actor, actor, config.xi)
 
-        new = collector.episode_returns[finished:]
-        with torch.no_grad():
-            q_mean = critic(batch.obs, actor(batch.obs)).mean().item() if c_losses else np.nan
-        history.log(actor, {
-            "step": collector.total_steps,
-            "mean_return": float(np.mean(new)) if new else np.nan,
-            "wall_time": wall,
-            "critic_loss": float(np.mean(c_losses)) if c_losses else np.nan,
-            "actor_loss": float(np.mean(a_losses)) if a_losses else np.nan,
-            "q_mean": q_mean,
-            "episodes": len(new),
-        })
-    env.close()
-    return actor, history.table()
+            new = collector.episode_returns[finished:]
+            with torch.no_grad():
+                q_mean = critic(batch.obs, actor(batch.obs)).mean().item() if c_losses else np.nan
+            history.log({
+                "step": collector.total_steps,
+                "mean_return": float(np.mean(new)) if new else np.nan,
+                "critic_loss": float(np.mean(c_losses)) if c_losses else np.nan,
+                "actor_loss": float(np.mean(a_losses)) if a_losses else np.nan,
+                "q_mean": q_mean,
+                "episodes": len(new),
+            }, learner=actor)
+        return actor, history.table()

@@ -41,16 +41,15 @@ and ``DEFAULT_ENV`` like the algorithm modules.
 
 import copy
 import dataclasses
-import time
 from collections.abc import Callable
 from types import SimpleNamespace
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from pgcourse.algos import ddpg
-from pgcourse.algos.history import History
+from pgcourse.algos.ddpg import off_policy_run
+from pgcourse.algos.run import RunConfig
 from pgcourse.policies import DeterministicMLP, QMLP, ValueMLP, mlp, polyak_update
 from pgcourse.replay import ReplayBuffer, StepCollector
 
@@ -115,11 +114,11 @@ class Model(torch.nn.Module):
 
 
 @dataclasses.dataclass
-class Config:
+class Config(RunConfig):
     """Settings of SVG(0) and SVG(1); the defaults are for Pendulum-v1."""
 
     total_steps: int = 30_000
-    """Environment steps to train for."""
+    """Environment steps to train for (as DDPG's)."""
     gamma: float = 0.99
     """Discount of the TD targets."""
     actor_lr: float = 1e-3
@@ -140,54 +139,39 @@ class Config:
     """Hidden layer widths of every network."""
     steps_per_iteration: int = 1_000
     """Environment steps per row of the history."""
-    eval_every: int = 0
-    """Evaluate the mean action every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation."""
-    stop_return: float | None = None
-    """Stop once an evaluation reaches this mean return."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 def _train_replay(name, env_id, config, seed, one_update):
     """The loop SVG(0) and SVG(1) share: one environment step, then ``one_update(batch)``."""
-    torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    env = gym.make(env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    scale = float(env.action_space.high[0])
-    mean = DeterministicMLP(obs_dim, act_dim, config.hidden, action_scale=scale)
-    sigma = config.sigma * scale
-    state = SimpleNamespace(mean=mean, target_mean=copy.deepcopy(mean), sigma=sigma,
-                            mean_opt=torch.optim.Adam(mean.parameters(), lr=config.actor_lr),
-                            obs_dim=obs_dim, act_dim=act_dim)
-    update = one_update(state, config)
-    buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, seed=seed)
-    collector = StepCollector(env, buffer, seed=seed)
-    rng = np.random.default_rng(seed + 1)
-    noise = lambda a: a + sigma * rng.standard_normal(a.shape)  # noqa: E731  the policy's own z
+    with off_policy_run(name, env_id, config, seed) as (env, history):
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        scale = float(env.action_space.high[0])
+        mean = DeterministicMLP(obs_dim, act_dim, config.hidden, action_scale=scale)
+        sigma = config.sigma * scale
+        state = SimpleNamespace(mean=mean, target_mean=copy.deepcopy(mean), sigma=sigma,
+                                mean_opt=torch.optim.Adam(mean.parameters(), lr=config.actor_lr),
+                                obs_dim=obs_dim, act_dim=act_dim)
+        update = one_update(state, config)
+        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, seed=seed)
+        collector = StepCollector(env, buffer, seed=seed)
+        rng = np.random.default_rng(seed + 1)
+        noise = lambda a: a + sigma * rng.standard_normal(a.shape)  # noqa: E731  the policy's own z
 
-    history = History(name, env_id, config, seed)
-    wall = 0.0
-    while not history.done(collector.total_steps):
-        start = time.perf_counter()
-        finished = len(collector.episode_returns)
-        losses = []
-        for _ in range(config.steps_per_iteration):
-            warm = collector.total_steps < config.warmup_steps
-            collector.step(None if warm else mean, noise)
-            if collector.total_steps >= config.warmup_steps:
-                losses.append(update(buffer.sample(config.batch_size)))
-        wall += time.perf_counter() - start
-        new = collector.episode_returns[finished:]
-        row = {"step": collector.total_steps, "mean_return": float(np.mean(new)) if new else np.nan,
-               "wall_time": wall, "episodes": len(new)}
-        if losses:
-            row.update({k: float(np.mean([l[k] for l in losses])) for k in losses[0]})
-        history.log(mean, row)
-    env.close()
-    return mean, history.table()
+        while not history.done(collector.total_steps):
+            finished = len(collector.episode_returns)
+            losses = []
+            for _ in range(config.steps_per_iteration):
+                warm = collector.total_steps < config.warmup_steps
+                collector.step(None if warm else mean, noise)
+                if collector.total_steps >= config.warmup_steps:
+                    losses.append(update(buffer.sample(config.batch_size)))
+            new = collector.episode_returns[finished:]
+            row = {"step": collector.total_steps, "mean_return": float(np.mean(new)) if new else np.nan,
+                   "episodes": len(new)}
+            if losses:
+                row.update({k: float(np.mean([loss[k] for loss in losses])) for k in losses[0]})
+            history.log(row, learner=mean)
+        return mean, history.table()
 
 
 def _svg0_update(state, config):
@@ -254,7 +238,7 @@ def train_svg1(env_id, config=Config(), seed=0):
 
 
 @dataclasses.dataclass
-class InfConfig:
+class InfConfig(RunConfig):
     """Settings of SVG(inf); the defaults are for ``pgcourse/PointMass-v0``."""
 
     total_steps: int = 20_000
@@ -271,66 +255,52 @@ class InfConfig:
     """Hidden layer widths of the policy mean."""
     model: Callable | None = None
     """Replaces the environment's ``model_step`` (e.g. a wrong model, to measure the bias it causes)."""
-    eval_every: int = 0
-    """Evaluate the mean action every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation."""
-    stop_return: float | None = None
-    """Stop once an evaluation reaches this mean return."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 def train_svginf(env_id, config=InfConfig(), seed=0):
     """Train SVG(inf) through the environment's torch model; return ``(mean, history)``.
 
     The environment must expose ``model_step(state, action, noise) -> (next_state, reward)`` on
-    its unwrapped instance (``pgcourse/PointMass-v0`` does).  ``history`` has ``step``,
-    ``mean_return`` (of the real episodes), ``wall_time``, ``model_return`` (the mean replayed
-    return at the last update) and ``eval_return`` when evaluating.
+    its unwrapped instance (``pgcourse/PointMass-v0`` does), unless ``config.model`` replaces it.
+    ``history`` has one row per iteration: ``step``, ``mean_return`` (of the real episodes),
+    ``model_return`` (the mean replayed return at the last update), ``episodes``, ``wall_time`` and
+    ``eval_return`` when an evaluation was due.
     """
-    torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    env = gym.make(env_id)
-    model_step = config.model or getattr(env.unwrapped, "model_step", None)
-    if model_step is None:
-        raise ValueError(f"{env_id} has no differentiable model_step; SVG(inf) needs one")
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    scale = float(env.action_space.high[0])
-    mean = DeterministicMLP(obs_dim, act_dim, config.hidden, action_scale=scale)
-    sigma = config.sigma * scale
-    opt = torch.optim.Adam(mean.parameters(), lr=config.lr)
-    capacity = config.episodes_per_iteration * (env.spec.max_episode_steps or 1000)
-    buffer = ReplayBuffer(obs_dim, act_dim, capacity, seed=seed)
-    collector = StepCollector(env, buffer, seed=seed)
-    rng = np.random.default_rng(seed + 1)
-    noise = lambda a: a + sigma * rng.standard_normal(a.shape)  # noqa: E731
+    with off_policy_run("svginf", env_id, config, seed) as (env, history):
+        model_step = config.model or getattr(env.unwrapped, "model_step", None)
+        if model_step is None:
+            raise ValueError(f"{env_id} has no differentiable model_step; SVG(inf) needs one")
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        scale = float(env.action_space.high[0])
+        mean = DeterministicMLP(obs_dim, act_dim, config.hidden, action_scale=scale)
+        sigma = config.sigma * scale
+        opt = torch.optim.Adam(mean.parameters(), lr=config.lr)
+        capacity = config.episodes_per_iteration * (env.spec.max_episode_steps or 1000)
+        buffer = ReplayBuffer(obs_dim, act_dim, capacity, seed=seed)
+        collector = StepCollector(env, buffer, seed=seed)
+        rng = np.random.default_rng(seed + 1)
+        noise = lambda a: a + sigma * rng.standard_normal(a.shape)  # noqa: E731
 
-    history = History("svginf", env_id, config, seed)
-    wall = 0.0
-    while not history.done(collector.total_steps):
-        start = time.perf_counter()
-        finished = len(collector.episode_returns)
-        while len(collector.episode_returns) < finished + config.episodes_per_iteration:
-            collector.step(mean, noise)
-        episodes = buffer.episodes(config.episodes_per_iteration)
-        obs = torch.stack([e.obs for e in episodes], 1)  # (T, E, obs_dim), all of one length
-        actions = torch.stack([e.actions for e in episodes], 1)
-        next_obs = torch.stack([e.next_obs for e in episodes], 1)
-        z = infer_policy_noise(mean, obs, actions, sigma)
-        with torch.no_grad():
-            w = next_obs - model_step(obs, actions)[0]
-        for _ in range(config.updates_per_iteration):
-            model_return = rollout_return(mean, model_step, obs[0], z, w, sigma).mean()
-            opt.zero_grad()
-            (-model_return).backward()
-            opt.step()
-        wall += time.perf_counter() - start
-        new = collector.episode_returns[finished:]
-        history.log(mean, {"step": collector.total_steps, "mean_return": float(np.mean(new)),
-                           "wall_time": wall, "model_return": model_return.item(), "episodes": len(new)})
-    env.close()
-    return mean, history.table()
+        while not history.done(collector.total_steps):
+            finished = len(collector.episode_returns)
+            while len(collector.episode_returns) < finished + config.episodes_per_iteration:
+                collector.step(mean, noise)
+            episodes = buffer.episodes(config.episodes_per_iteration)
+            obs = torch.stack([e.obs for e in episodes], 1)  # (T, E, obs_dim), all of one length
+            actions = torch.stack([e.actions for e in episodes], 1)
+            next_obs = torch.stack([e.next_obs for e in episodes], 1)
+            z = infer_policy_noise(mean, obs, actions, sigma)
+            with torch.no_grad():
+                w = next_obs - model_step(obs, actions)[0]
+            for _ in range(config.updates_per_iteration):
+                model_return = rollout_return(mean, model_step, obs[0], z, w, sigma).mean()
+                opt.zero_grad()
+                (-model_return).backward()
+                opt.step()
+            new = collector.episode_returns[finished:]
+            history.log({"step": collector.total_steps, "mean_return": float(np.mean(new)),
+                         "model_return": model_return.item(), "episodes": len(new)}, learner=mean)
+        return mean, history.table()
 
 
 svg0 = SimpleNamespace(Config=Config, train=train_svg0, DEFAULT_ENV="Pendulum-v1")
