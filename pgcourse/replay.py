@@ -16,7 +16,7 @@ Two things the buffer keeps that a learner needs:
   :meth:`ReplayBuffer.episodes` returns whole trajectories in order.  With the actions as the
   policy drew them (before the environment clips them), that is what SVG(inf) needs to infer the
   noise of the real trajectory: the policy noise z_t = (a_t - mu_theta(s_t)) / sigma and the
-  dynamics noise w_t = s_{t+1} - f(s_t, a_t).
+  dynamics noise zeta_t = s_{t+1} - f(s_t, a_t).
 """
 
 import dataclasses

@@ -8,14 +8,14 @@ after the action.  They differ in how far the derivative goes through the future
   grad_theta J ~ mean over replay states and fresh z of grad_theta Q_phi(s, mu_theta(s) + sigma z).
   It is DDPG for a stochastic policy (the critic learns Q of the noisy policy, its target is
   r + gamma (1 - terminated) Q_phi'(s', mu_theta'(s') + sigma z')).
-* **SVG(1)** takes one step through a learned model: a dynamics model s' ~ f_psi(s, a) + w and a
-  reward model r_psi(s, a), both regressions on the replay buffer, and a state value V_phi
+* **SVG(1)** takes one step through a learned model: a dynamics model s' ~ f_omega(s, a) + zeta and a
+  reward model r_omega(s, a), both regressions on the replay buffer, and a state value V_phi
   learned by TD(0).  For a real transition (s, a, s') the model's noise is inferred,
-  w = s' - f_psi(s, a), and the policy climbs
-  r_psi(s, a_theta) + gamma V_phi(f_psi(s, a_theta) + w),  a_theta = mu_theta(s) + sigma z.
+  zeta = s' - f_omega(s, a), and the policy climbs
+  r_omega(s, a_theta) + gamma V_phi(f_omega(s, a_theta) + zeta),  a_theta = mu_theta(s) + sigma z.
 * **SVG(inf)** goes through the whole episode, in a differentiable model of the environment
   (here the exact one, :func:`pgcourse.envs.pointmass.model_step`): the noise of a real episode
-  is inferred, z_t = (a_t - mu_theta(s_t)) / sigma and w_t = s_{t+1} - f(s_t, a_t), frozen,
+  is inferred, z_t = (a_t - mu_theta(s_t)) / sigma and zeta_t = s_{t+1} - f(s_t, a_t), frozen,
   and the episode is replayed in the model from its real s_0 with the current policy, so that
   the return sum_t r(s_t, a_t) is a differentiable function of theta; no critic at all.
 
@@ -71,8 +71,8 @@ def svg0_actor_loss(mean_fn, critic, obs, sigma, z):
 
 
 def svg1_actor_loss(mean_fn, model, value, obs, actions, next_obs, sigma, z, gamma):
-    """-mean [r_psi(s, a_theta) + gamma V_phi(f_psi(s, a_theta) + w)], with the model noise
-    w = s' - f_psi(s, a) inferred from the real transition (a constant)."""
+    """-mean [r_omega(s, a_theta) + gamma V_phi(f_omega(s, a_theta) + zeta)], with the model noise
+    zeta = s' - f_omega(s, a) inferred from the real transition (a constant)."""
     with torch.no_grad():
         w = next_obs - model.next_state(obs, actions)
     a = reparameterized_action(mean_fn, obs, sigma, z)
@@ -94,7 +94,7 @@ def rollout_return(mean_fn, model_step, s0, z, w, sigma):
 
 
 class Model(torch.nn.Module):
-    """SVG(1)'s learned model: f_psi(s, a) = s + mlp(s, a) and r_psi(s, a), one network each."""
+    """SVG(1)'s learned model: f_omega(s, a) = s + mlp(s, a) and r_omega(s, a), one network each."""
 
     def __init__(self, obs_dim, act_dim, hidden=(64, 64)):
         super().__init__()

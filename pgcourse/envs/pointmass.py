@@ -3,7 +3,7 @@ r"""A point mass on a line, pushed by a force: a differentiable environment with
 The state is s = (x, v), position and velocity; the action a is a force. With the time step
 ``DT`` = 0.1, the dynamics are linear with Gaussian noise and the reward is quadratic:
 
-    s_{t+1} = f(s_t, a_t) + w_t,   f(s, a) = A s + B u,   w_t ~ N(0, SIGMA_W^2 I),
+    s_{t+1} = f(s_t, a_t) + zeta_t,   f(s, a) = A s + B u,   zeta_t ~ N(0, SIGMA_W^2 I),
     u = 2 clip(a, -1, 1)   (the force: the action space is the normalised [-1, 1]),
     A = [[1, DT], [0, 1]],   B = [[0], [DT]],
     r(s, a) = -(x^2 + 0.1 v^2 + u^2).
@@ -43,7 +43,7 @@ B = np.array([[0.0], [DT]])
 
 def model_step(state, action, noise=None):
     """The environment as a torch function: ``(next_state, reward)`` for batches of states (..., 2)
-    and actions (..., 1); ``noise`` (..., 2) is w_t (None: zero).  Differentiable in all three.
+    and actions (..., 1); ``noise`` (..., 2) is zeta_t (None: zero).  Differentiable in all three.
 
     >>> s1, r = model_step(s, policy(s), w)     # one step of a rollout that autograd can follow
     """
@@ -57,7 +57,7 @@ def model_step(state, action, noise=None):
 
 
 def infer_noise(state, action, next_state):
-    """w_t = s_{t+1} - f(s_t, a_t): the dynamics noise of a real transition (torch or numpy)."""
+    """zeta_t = s_{t+1} - f(s_t, a_t): the dynamics noise of a real transition (torch or numpy)."""
     state, action, next_state = (torch.as_tensor(np.asarray(x), dtype=torch.float64) if not isinstance(x, torch.Tensor)
                                  else x for x in (state, action, next_state))
     predicted, _ = model_step(state, action)
@@ -101,7 +101,7 @@ def lqr_policy():
 class PointMassEnv(gym.Env):
     """The point mass of the module docstring as a gymnasium environment.
 
-    Actions outside [-1, 1] are clipped; ``info["noise"]`` is the noise w_t of the step, which
+    Actions outside [-1, 1] are clipped; ``info["noise"]`` is the noise zeta_t of the step, which
     a learner could also recover from the transition with :func:`infer_noise`.
     """
 
