@@ -1,6 +1,6 @@
 """Learning curves of Chapter 9: pathwise learners on Pendulum-v1 and on the point mass.
 
-    python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000]
+    python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000] [--seed-list 0 1] [--out FILE]
 
 Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults.  pgcourse/PointMass-v0: SVG(inf),
 DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
@@ -51,17 +51,19 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--seed-list", type=int, nargs="+", help="run these seeds instead of 0..seeds-1")
+    p.add_argument("--out", type=pathlib.Path, default=OUT)
     args = p.parse_args()
     frames = []
-    for seed in range(args.seeds):
+    for seed in args.seed_list or range(args.seeds):
         for env, method in configs(args.steps):
             rows = run_one(env, method, seed, args.steps)
             frames.append(rows)
             print(f"{env:22s} {method:7s} seed {seed}: final evaluation {rows.eval_return.iloc[-1]:8.1f}, "
                   f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
     columns = ["env", "method", "seed", "k", "step", "eval_return", "wall_time"]
-    pd.concat(frames)[columns].to_csv(OUT, index=False, float_format="%.6g")
-    print(f"wrote {OUT}")
+    pd.concat(frames)[columns].to_csv(args.out, index=False, float_format="%.6g")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import pgcourse  # noqa: F401
 from pgcourse.algos import ddpg
 from pgcourse.policies import DeterministicMLP, QMLP, polyak_update
 from pgcourse.replay import ReplayBuffer, StepCollector, gaussian_noise
+from pgcourse.rollout import evaluate
 
 
 def _filled_buffer(seed=0, n=50, capacity=1000):
@@ -119,9 +120,10 @@ def test_polyak_update(xi):
 
 
 def test_ddpg_learns_pendulum_a_little():
-    """5,000 steps of Pendulum-v1 with a short warm-up lift the evaluation return above -1,000 (the
-    untrained policy scores about -1,200 to -1,500); checked on seeds 0-19, the worst -922."""
-    config = ddpg.Config(total_steps=5_000, warmup_steps=500, eval_every_steps=5_000, eval_episodes=5, progress=False)
-    _, history = ddpg.train("Pendulum-v1", config, seed=0)
+    """5,000 steps of Pendulum-v1 with a short warm-up lift the return of 5 evaluation episodes
+    (seeded 10,000 + seed) above -1,000; the untrained policy scores about -1,200 to -1,500.
+    Checked on seeds 0-19: the worst was -922."""
+    config = ddpg.Config(total_steps=5_000, warmup_steps=500, progress=False)
+    actor, history = ddpg.train("Pendulum-v1", config, seed=0)
     assert history["step"].iloc[-1] == 5_000
-    assert history["eval_return"].dropna().iloc[-1] > -1_000
+    assert evaluate("Pendulum-v1", actor, 5, seed=10_000) > -1_000

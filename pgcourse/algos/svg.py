@@ -23,10 +23,10 @@ Pseudocode of SVG(inf)::
 
     repeat until total_steps environment steps:
         run pi(., z; theta) for episodes_per_iteration episodes; store them
-        for each of the last episodes_per_iteration episodes: infer z_t and w_t (constants)
+        for each of the last episodes_per_iteration episodes: infer z_t and zeta_t (constants)
         for updates_per_iteration times:
             s_0 <- the real first state;  for t = 0..T-1:
-                a_t = mu_theta(s_t) + sigma z_t;  s_{t+1}, r_t = model(s_t, a_t, w_t)
+                a_t = mu_theta(s_t) + sigma z_t;  s_{t+1}, r_t = model(s_t, a_t, zeta_t)
             one Adam step on -mean over episodes of sum_t r_t
 
 For SVG(0) and SVG(1) one iteration is ``steps_per_iteration`` environment steps with one
