@@ -16,5 +16,7 @@ parts:
       - file: book/05-actor-critic
       - file: book/06-gae
       - file: book/07-reward-shaping
+      - file: book/09-pathwise
+      - file: book/10-open-problems
   - chapters:
       - file: book/bibliography

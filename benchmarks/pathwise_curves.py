@@ -1,0 +1,70 @@
+"""Learning curves of Chapter 9: pathwise learners on Pendulum-v1 and on the point mass.
+
+    python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000] [--seed-list 0 1] [--out FILE]
+
+Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults.  pgcourse/PointMass-v0: SVG(inf),
+DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
+Every run is evaluated every 1,000 environment steps (A2C: 1,024) on 10 fresh episodes of its
+deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of seed s uses
+``evaluation_seed(s, k)``);
+writes ``benchmarks/pathwise_curves.csv`` with one row per evaluation: env, method, seed, step,
+eval_return, wall_time.  Chapter 9 plots it and reruns a prefix of seed 0 of each method.
+"""
+
+import argparse
+import pathlib
+
+import pandas as pd
+
+import pgcourse  # noqa: F401
+from pgcourse.algos import a2c, ddpg, svg
+
+OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
+EVAL_EPISODES = 10
+
+
+def configs(steps):
+    """(env, method) -> (train function, config); evaluations every 1,000 steps (A2C: 1,024)."""
+    common = dict(total_steps=steps, eval_every_steps=1_000, eval_episodes=EVAL_EPISODES, progress=False)
+    return {
+        ("Pendulum-v1", "ddpg"): (ddpg.train, ddpg.Config(**common)),
+        ("Pendulum-v1", "svg0"): (svg.train_svg0, svg.Config(**common)),
+        ("Pendulum-v1", "svg1"): (svg.train_svg1, svg.Config(**common)),
+        # 4 episodes of 100 steps per iteration: evaluations at 1,200, 2,000, 3,200, 4,000, ...
+        ("pgcourse/PointMass-v0", "svginf"): (svg.train_svginf, svg.InfConfig(**common)),
+        ("pgcourse/PointMass-v0", "ddpg"): (ddpg.train, ddpg.Config(warmup_steps=500, **common)),
+        # 8 x 16 = 128 steps per iteration: every 8 iterations is 1,024 steps
+        ("pgcourse/PointMass-v0", "a2c"): (a2c.train, a2c.Config(**{**common, "eval_every_steps": 1024})),
+    }
+
+
+def run_one(env, method, seed, steps):
+    """The evaluation rows of one run, as a DataFrame."""
+    train, config = configs(steps)[(env, method)]
+    _, history = train(env, config, seed=seed)
+    rows = history.dropna(subset=["eval_return"])[["step", "eval_return", "wall_time"]]
+    rows = rows.assign(k=range(len(rows)))  # the index of the evaluation (its episodes' seed)
+    return rows.assign(env=env, method=method, seed=seed).reset_index(drop=True)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--seed-list", type=int, nargs="+", help="run these seeds instead of 0..seeds-1")
+    p.add_argument("--out", type=pathlib.Path, default=OUT)
+    args = p.parse_args()
+    frames = []
+    for seed in args.seed_list or range(args.seeds):
+        for env, method in configs(args.steps):
+            rows = run_one(env, method, seed, args.steps)
+            frames.append(rows)
+            print(f"{env:22s} {method:7s} seed {seed}: final evaluation {rows.eval_return.iloc[-1]:8.1f}, "
+                  f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
+    columns = ["env", "method", "seed", "k", "step", "eval_return", "wall_time"]
+    pd.concat(frames)[columns].to_csv(args.out, index=False, float_format="%.6g")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
