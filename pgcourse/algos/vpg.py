@@ -17,8 +17,11 @@ Pseudocode (one iteration = one policy step)::
                  (target_t = G_t, or the lambda-return A_t + V_phi(s_t) with GAE)
 
 The advantages are computed with the value function fitted on *earlier* batches and refitted
-only afterwards, so the baseline of a step never depends on that step's own action: the
-estimate stays unbiased for lam = None. With ``lam`` set, V_phi(s_{t+1}) enters the advantage and
+only afterwards, so the baseline of a step never depends on that step's own action: with
+lam = None, gamma = 1 and normalize_advantages=False (Algorithm 5 as Chapter 4 writes it) the
+estimate is unbiased. The defaults depart from that on purpose, each for less variance: the
+discount, the bootstrap at a time limit, and the standardisation of A over the batch, whose mean
+and scale depend on the batch's own actions (a same-batch bias of order 1/m, Chapter 4). With ``lam`` set, V_phi(s_{t+1}) enters the advantage and
 the estimate is biased unless V_phi is exact (Chapter 6). Both follow the package's rule for the
 end of an episode: V(final observation) after a time-limit truncation (the state still had a
 future, which the time limit cut off), 0 after a termination.
