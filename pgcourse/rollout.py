@@ -109,6 +109,10 @@ class Collector:
 
     ``total_steps`` counts every environment transition taken so far (the x-axis of a learning
     curve), including the few that a segment collects beyond its length and drops.
+
+    ``seed`` seeds the environments only; the policy draws its actions from torch's generator,
+    which a training run seeds (:class:`pgcourse.algos.run.Run`): outside one, call
+    ``torch.manual_seed`` first for a reproducible batch.
     """
 
     def __init__(self, envs, seed=None):
