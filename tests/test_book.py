@@ -77,6 +77,16 @@ def chapter_files():
     return [f for f in toc_files() if f.startswith("book/") and f != "book/bibliography"]
 
 
+# The closing chapter surveys open problems: a table and pointers, with no plot and no
+# assignment of its own (what it asks for is practised in the chapters before it).
+WITHOUT_EXERCISE = {"book/10-open-problems"}
+
+
+def taught_chapters():
+    """The chapters that plot what their code does and end with an exercise notebook."""
+    return [f for f in chapter_files() if f not in WITHOUT_EXERCISE]
+
+
 def normalise(text):
     """Lower-case alphanumeric words separated by single spaces: what survives HTML rendering."""
     return " ".join(re.findall(r"[0-9a-z]+", text.lower()))
@@ -187,7 +197,7 @@ def test_every_toc_page_has_html(book):
     assert not missing, f"pages in {TOC.name} without HTML output: {missing}"
 
 
-@pytest.mark.parametrize("chapter", chapter_files())
+@pytest.mark.parametrize("chapter", taught_chapters())
 def test_chapter_download_link_is_the_released_notebook(book, chapter):
     _, site = book
     page = site / f"{chapter}.html"
@@ -394,7 +404,7 @@ def test_chapter_math_is_typeset_in_a_browser(book, rendered, chapter):
     assert not raw, f"{chapter}: TeX source left untypeset in the page's text: {raw[:5]}"
 
 
-@pytest.mark.parametrize("chapter", chapter_files())
+@pytest.mark.parametrize("chapter", taught_chapters())
 def test_chapter_figures_and_download_are_served(book, rendered, site_server, chapter):
     dom = _rendered_page(rendered, chapter)
     base, _ = site_server
