@@ -25,15 +25,16 @@ def cmd_train(args) -> int:
     from .plotting import learning_curves
 
     module = algos.get(args.algo)
-    config = module.Config()
-    changes = {"total_steps": args.steps} if args.steps is not None else {}
-    if "progress" in {f.name for f in dataclasses.fields(config)}:
-        changes["progress"] = None if args.progress else False
-    config = dataclasses.replace(config, **changes)
     env = args.env or getattr(module, "DEFAULT_ENV", None)
     if env is None:
         print("error: give the environment with --env", file=sys.stderr)
         return 2
+    # An algorithm with per-environment defaults (ppo on Pendulum-v1) picks them here.
+    config = module.default_config(env) if hasattr(module, "default_config") else module.Config()
+    changes = {"total_steps": args.steps} if args.steps is not None else {}
+    if "progress" in {f.name for f in dataclasses.fields(config)}:
+        changes["progress"] = None if args.progress else False
+    config = dataclasses.replace(config, **changes)
     _, history = module.train(env, config=config, seed=args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,8 @@ _MODULES = {
     "reinforce": "pgcourse.algos.reinforce",
     "vpg": "pgcourse.algos.vpg",
     "a2c": "pgcourse.algos.a2c",
+    "trpo": "pgcourse.algos.trpo",
+    "ppo": "pgcourse.algos.ppo",
 }
 
 

@@ -22,7 +22,8 @@ class History:
 
     def __init__(self, name, env_id, config, seed):
         self.config = config
-        self.eval_seed = 10_000 + seed  # evaluation episodes the training run never sees
+        self.eval_seed = 10_000 * (seed + 1)  # evaluation episodes the training run never sees
+        self.evaluations = 0
         self.eval_envs = make_vec_env(env_id, config.eval_episodes) if config.eval_every else None
         self.bar = progress(total=config.total_steps, desc=f"{name} {env_id}", enabled=config.progress)
         self.rows = []
@@ -32,7 +33,11 @@ class History:
         """Record one iteration (a dict with at least ``step``); evaluate ``policy`` when it's due."""
         row = {"iteration": len(self.rows) + 1, **row}
         if self.config.eval_every and row["iteration"] % self.config.eval_every == 0:
-            row["eval_return"] = evaluate(self.eval_envs, policy, self.config.eval_episodes, seed=self.eval_seed)
+            # Fresh episodes every time (seeded by the run's seed and the evaluation's index): the
+            # same episodes each time would let the first lucky crossing of stop_return count.
+            seed = self.eval_seed + 100 * self.evaluations
+            self.evaluations += 1
+            row["eval_return"] = evaluate(self.eval_envs, policy, self.config.eval_episodes, seed=seed)
             stop = self.config.stop_return
             self.reached_stop_return = stop is not None and row["eval_return"] >= stop
         self.rows.append(row)

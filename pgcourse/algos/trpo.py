@@ -1,0 +1,163 @@
+r"""Trust region policy optimisation (TRPO) with GAE advantages and a fitted value baseline.
+
+Schulman et al. (2015).  Each iteration solves, approximately,
+
+    maximise_theta  L(theta) = mean_t w_t(theta) A_hat_t,   w_t = pi_theta(a_t|s_t) / pi_old(a_t|s_t)
+    subject to      mean_t KL(pi_old(.|s_t) || pi_theta(.|s_t)) <= delta
+
+with L linearised and the KL replaced by its quadratic model around theta_old (Chapter 8).
+
+Pseudocode (one iteration = one policy step)::
+
+    initialise the policy parameters theta and the value parameters phi
+    while fewer than total_steps environment steps have been taken:
+        run pi_old = pi_theta for T steps in each of N environments -> (T, N) arrays
+        A_hat_t = GAE(gamma, lam) with V_phi;  R_hat_t = A_hat_t + V_phi(s_t);  A_hat standardised
+        g      = grad_theta L at theta_old                       (the policy gradient)
+        x      ~ F^{-1} g      by cg_iters of conjugate gradient, F v by double backward
+        s      = sqrt(2 delta / (x^T F x)) x                     (1/2 s^T F s = delta)
+        for k = 0, 1, ..., max_backtracks - 1:                   (backtracking line search)
+            theta = theta_old + 0.5^k s
+            accept if L(theta) > L(theta_old) and mean KL(pi_old || pi_theta) <= delta
+        (nothing accepted: theta = theta_old)
+        phi <- value_epochs epochs of minibatch Adam on mean_t (V_phi(s_t) - R_hat_t)^2
+
+As in :mod:`pgcourse.algos.vpg`, the advantages use V_phi fitted on earlier batches and the
+value function is refitted only afterwards.
+"""
+
+import dataclasses
+import time
+
+import numpy as np
+import torch
+
+from pgcourse import returns
+from pgcourse.algos.common import explained_variance, flat_batch, scoped_torch
+from pgcourse.algos.history import History
+from pgcourse.baselines import ValueBaseline
+from pgcourse.policies import make_policy
+from pgcourse.rollout import Collector, make_vec_env
+from pgcourse.trust_region import (backtracking_line_search, detached, fisher_vector_product,
+                                   flat_grad, flat_params, natural_step, set_flat_params)
+
+DEFAULT_ENV = "CartPole-v1"
+
+
+@dataclasses.dataclass
+class Config:
+    """Settings of TRPO; the defaults are for CartPole-v1."""
+
+    total_steps: int = 100_000
+    """Environment steps to train for (the run stops after the first batch that reaches it)."""
+    num_envs: int = 4
+    """N, parallel copies of the environment."""
+    n_steps: int = 128
+    """T, steps per environment in each batch."""
+    gamma: float = 0.99
+    """Discount."""
+    lam: float = 0.95
+    """lambda of GAE."""
+    max_kl: float = 0.01
+    """delta, the radius of the mean-KL trust region."""
+    cg_iters: int = 10
+    """Conjugate-gradient iterations for F^{-1} g."""
+    damping: float = 0.1
+    """F + damping I in the Fisher-vector products (keeps CG stable when F is nearly singular)."""
+    max_backtracks: int = 10
+    """Halvings the line search tries before it gives up."""
+    value_lr: float = 1e-3
+    """Adam step size for phi."""
+    value_epochs: int = 10
+    """Passes over the batch when refitting V_phi."""
+    value_minibatch: int = 64
+    """Minibatch size of the value regression."""
+    hidden: tuple = (64, 64)
+    """Hidden layer widths of the policy and of the value network."""
+    eval_every: int = 0
+    """Evaluate the deterministic policy every this many iterations (0: never)."""
+    eval_episodes: int = 20
+    """Episodes per evaluation (column ``eval_return``)."""
+    stop_return: float | None = None
+    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
+    progress: bool | None = None
+    """Show a progress bar (None: only in interactive use)."""
+
+
+def trpo_step(policy, obs, actions, old_log_probs, advantages, max_kl, damping=0.1, cg_iters=10,
+              max_backtracks=10):
+    """One TRPO policy step on a batch (torch tensors, one row per step); updates ``policy``.
+
+    Returns a dict: ``kl`` (mean KL after the step), ``improvement`` (of the surrogate),
+    ``expected_improvement`` (g^T s of the accepted step), ``backtracks``, ``step_norm``.
+    """
+    params = list(policy.parameters())
+    with torch.no_grad():
+        old_dist = detached(policy(obs))
+
+    def surrogate():
+        return (torch.exp(policy(obs).log_prob(actions) - old_log_probs) * advantages).mean()
+
+    surrogate_old = surrogate()
+    g = flat_grad(surrogate_old, params)
+    full_step, _ = natural_step(lambda v: fisher_vector_product(policy, obs, v, damping), g, max_kl,
+                                cg_iters)
+    theta_old = flat_params(policy)
+
+    def evaluate(step):
+        set_flat_params(policy, theta_old + step)
+        with torch.no_grad():
+            kl = torch.distributions.kl_divergence(old_dist, policy(obs)).mean()
+            return (surrogate() - surrogate_old).item(), kl.item()
+
+    step, backtracks = backtracking_line_search(evaluate, full_step, max_kl, max_backtracks=max_backtracks)
+    improvement, kl = evaluate(step)  # leaves theta = theta_old + step
+    return {"kl": kl, "improvement": improvement, "expected_improvement": (g @ step).item(),
+            "backtracks": backtracks, "step_norm": step.norm().item()}
+
+
+def train(env_id, config=Config(), seed=0):
+    """Train a policy with TRPO; return ``(policy, history)``.
+
+    ``history`` has one row per iteration: ``step``, ``mean_return`` (episodes that finished in the
+    iteration, NaN if none), ``wall_time`` (seconds of training, evaluations excluded), ``kl``,
+    ``improvement``, ``expected_improvement``, ``backtracks``, ``step_norm``, ``value_loss``,
+    ``entropy``, ``explained_variance``, and ``eval_return`` when evaluating.
+    """
+    with scoped_torch(seed):
+        envs = make_vec_env(env_id, config.num_envs)
+        collector = Collector(envs, seed=seed)
+        policy = make_policy(envs.single_observation_space, envs.single_action_space, config.hidden)
+        baseline = ValueBaseline(envs.single_observation_space.shape[0], config.hidden, lr=config.value_lr,
+                                 epochs=config.value_epochs, minibatch_size=config.value_minibatch, seed=seed)
+
+        history = History("trpo", env_id, config, seed)
+        wall = 0.0
+        while not history.done(collector.total_steps):
+            start = time.perf_counter()
+            batch = collector.segment(policy, config.n_steps, value_fn=baseline.net)
+            adv = returns.gae(batch.rewards, batch.values, batch.next_values, config.gamma, config.lam,
+                              episode_ends=batch.episode_ends)
+            targets = adv + batch.values
+            t = flat_batch(batch.to_torch())
+            adv_t = torch.as_tensor(returns.normalize(adv).reshape(-1), dtype=torch.float32)
+            stats = trpo_step(policy, t.obs, t.actions, t.log_probs, adv_t, config.max_kl, config.damping,
+                              config.cg_iters, config.max_backtracks)
+            value_loss = baseline.fit(t.obs, targets.reshape(-1))  # for the next batch
+            wall += time.perf_counter() - start
+
+            with torch.no_grad():
+                entropy = policy(t.obs).entropy().mean().item()
+            row = {
+                "step": collector.total_steps,
+                "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
+                "wall_time": wall,
+                **stats,
+                "value_loss": value_loss,
+                "entropy": entropy,
+                "explained_variance": explained_variance(batch.values, targets),
+                "episodes": len(batch.episode_returns),
+            }
+            history.log(policy, row)
+        envs.close()
+        return policy, history.table()

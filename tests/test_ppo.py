@@ -1,0 +1,135 @@
+"""pgcourse.algos.ppo and trpo: the losses against hand computations, the adaptive beta, the
+history columns, continuous actions, and seeded learning checks."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from pgcourse import algos
+from pgcourse.algos import common, ppo, trpo
+
+
+def test_clipped_surrogate_matches_a_hand_computation():
+    # ratios w = 0.5, 0.9, 1.1, 1.5 on both sides of the clip [0.8, 1.2], both advantage signs.
+    w = torch.tensor([0.5, 0.9, 1.1, 1.5, 0.5, 0.9, 1.1, 1.5])
+    A = torch.tensor([2.0, 2.0, 2.0, 2.0, -1.0, -1.0, -1.0, -1.0])
+    # A > 0: min(wA, clip(w)A) = 0.5*2, 0.9*2, 1.1*2, 1.2*2 (clipped above only)
+    # A < 0: min(wA, clip(w)A) = -0.8, -0.9, -1.1, -1.5      (clipped below only)
+    expected = -np.mean([1.0, 1.8, 2.2, 2.4, -0.8, -0.9, -1.1, -1.5])
+    old = torch.log(torch.full((8,), 0.4))
+    loss = ppo.clipped_surrogate_loss(old + torch.log(w), old, A, clip=0.2)
+    assert loss.item() == pytest.approx(expected, rel=1e-6)
+
+
+def test_clipped_surrogate_gradient_vanishes_only_where_clipped_and_favourable():
+    w = torch.tensor([0.5, 1.5, 0.5, 1.5, 1.0])
+    A = torch.tensor([1.0, 1.0, -1.0, -1.0, 1.0])
+    log_probs = torch.log(w).requires_grad_()
+    ppo.clipped_surrogate_loss(log_probs, torch.zeros(5), A, clip=0.2).backward()
+    # d(-w A / n)/d log w = -w A / n where the unclipped term is the min, 0 where the clip is.
+    expected = torch.tensor([-0.5, 0.0, 0.0, 1.5, -1.0]) / 5
+    torch.testing.assert_close(log_probs.grad, expected)
+
+
+def test_kl_penalty_loss_matches_a_hand_computation():
+    log_probs = torch.log(torch.tensor([0.2, 0.6]))
+    old = torch.log(torch.tensor([0.4, 0.3]))
+    A = torch.tensor([1.0, -2.0])
+    loss = ppo.kl_penalty_loss(log_probs, old, A, kl=torch.tensor(0.05), beta=3.0)
+    assert loss.item() == pytest.approx(-((0.5 * 1.0 + 2.0 * -2.0) / 2 - 3.0 * 0.05))
+
+
+@pytest.mark.parametrize("kl, beta", [
+    (0.016, 2.0),    # above 1.5 d_targ = 0.015: double
+    (0.015, 1.0),    # on the boundary: keep
+    (0.01, 1.0),     # at the target: keep
+    (0.0067, 1.0),   # just above d_targ / 1.5 = 0.00667: keep
+    (0.006, 0.5),    # below d_targ / 1.5: halve
+])
+def test_adaptive_beta(kl, beta):
+    assert ppo.update_beta(1.0, kl, kl_target=0.01) == pytest.approx(beta)
+
+
+def test_clip_fraction_and_approx_kl():
+    old = torch.zeros(4)
+    log_probs = torch.log(torch.tensor([0.7, 0.95, 1.1, 1.3]))
+    assert ppo.clip_fraction(log_probs, old, 0.2).item() == pytest.approx(0.5)
+    w = torch.tensor([0.7, 0.95, 1.1, 1.3])
+    assert common.approx_kl(log_probs, old).item() == pytest.approx(((w - 1) - torch.log(w)).mean().item())
+
+
+def test_minibatches_cover_every_index_once():
+    batches = common.minibatches(10, 4, torch.Generator().manual_seed(0))
+    assert [len(b) for b in batches] == [4, 4, 2]
+    assert sorted(torch.cat(batches).tolist()) == list(range(10))
+
+
+@pytest.mark.parametrize("objective", ["clip", "kl"])
+def test_ppo_history_columns(objective):
+    config = ppo.Config(total_steps=512, num_envs=4, n_steps=32, epochs=2, objective=objective)
+    _, history = ppo.train("CartPole-v1", config, seed=0)
+    for column in ["step", "mean_return", "wall_time", "kl", "approx_kl", "clip_fraction", "beta",
+                   "policy_loss", "value_loss", "entropy", "explained_variance"]:
+        assert column in history
+    assert len(history) == 4 and history["kl"].gt(0).all()
+    if objective == "kl":
+        assert history["beta"].iloc[0] == 1.0 and history["beta"].notna().all()
+    else:
+        assert history["beta"].isna().all()
+
+
+def test_ppo_kl_objective_adapts_beta_from_the_measured_kl():
+    config = ppo.Config(total_steps=2048, num_envs=4, n_steps=64, epochs=4, objective="kl")
+    _, history = ppo.train("CartPole-v1", config, seed=0)
+    beta, kl = history["beta"].to_numpy(), history["kl"].to_numpy()
+    for i in range(len(history) - 1):
+        assert beta[i + 1] == pytest.approx(ppo.update_beta(beta[i], kl[i], config.kl_target))
+
+
+def test_ppo_on_pendulum_runs_with_a_gaussian_policy_and_its_defaults():
+    config = dataclasses.replace(ppo.default_config("Pendulum-v1"), total_steps=1024, epochs=1)
+    assert config.gamma == 0.9 and config.num_envs * config.n_steps == 2048
+    policy, history = ppo.train("Pendulum-v1", config, seed=0)
+    assert hasattr(policy, "log_std") and len(history) == 1 and np.isfinite(history["kl"]).all()
+
+
+def test_trpo_steps_stay_inside_the_trust_region():
+    config = trpo.Config(total_steps=2048, num_envs=4, n_steps=128)
+    _, history = trpo.train("CartPole-v1", config, seed=0)
+    assert (history["kl"] <= config.max_kl).all() and (history["kl"] > 0).all()
+    assert (history["improvement"] > 0).all()
+
+
+def test_train_restores_torch_threads_and_rng():
+    threads = torch.get_num_threads()
+    torch.manual_seed(123)
+    expected = torch.rand(1)
+    torch.manual_seed(123)
+    trpo.train("CartPole-v1", trpo.Config(total_steps=256, num_envs=2, n_steps=128), seed=5)
+    assert torch.get_num_threads() == threads and torch.equal(torch.rand(1), expected)
+
+
+def test_algorithms_are_registered():
+    assert algos.get("ppo") is ppo and algos.get("trpo") is trpo
+
+
+def first_eval_above(module, config, seed, target):
+    _, history = module.train("CartPole-v1", config, seed=seed)
+    hits = history[history["eval_return"] >= target]
+    return int(hits["step"].iloc[0]) if len(hits) else None
+
+
+# Learning checks.  The thresholds hold on seeds 0-19 (checked when they were set); the test
+# runs two seeds.
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ppo_learns_cartpole(seed):
+    config = ppo.Config(total_steps=40_000, eval_every=4, stop_return=400)
+    assert first_eval_above(ppo, config, seed, 400) is not None
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_trpo_learns_cartpole(seed):
+    config = trpo.Config(total_steps=40_000, eval_every=2, stop_return=400)
+    assert first_eval_above(trpo, config, seed, 400) is not None
