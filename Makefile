@@ -29,10 +29,13 @@ grade: $(STAMP)
 	@echo "Grades: $(CURDIR)/grading-out/grades.csv; feedback: $(CURDIR)/grading-out/feedback/"
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
 	$(BIN)/python benchmarks/rollout.py
 	$(BIN)/python benchmarks/cartpole_solve.py vpg
 	$(BIN)/python benchmarks/cartpole_solve.py a2c
 	$(BIN)/python benchmarks/grading.py
+	$(BIN)/python benchmarks/vs_sb3.py cartpole
+	$(BIN)/python benchmarks/vs_sb3.py pendulum
 
 clean:
 	rm -rf _build grading-out

@@ -14,6 +14,7 @@ Protocol, the same for both libraries:
 
     python benchmarks/vs_sb3.py cartpole [--seeds 10] [--first-seed 0] [--max-steps 100000]
     python benchmarks/vs_sb3.py pendulum [--seeds 10] [--max-steps 150000]
+    ... [--csv benchmarks/vs_sb3_cartpole.csv]     (the per-seed results Chapter 8 tabulates)
 
 Needs the ``bench`` extra (``pip install -e '.[bench]'``; ``make bench`` does it).
 """
@@ -24,6 +25,7 @@ import os
 import time
 
 import numpy as np
+import pandas as pd
 import torch
 
 from pgcourse import algos
@@ -143,6 +145,8 @@ def main():
     parser.add_argument("--max-steps", type=int)
     parser.add_argument("--eval-every", type=int, help="environment steps between evaluations")
     parser.add_argument("--only", nargs="*", help="run only these columns, e.g. pgcourse-ppo sb3-ppo")
+    parser.add_argument("--csv", help="also write the per-seed results here (Chapter 8 reads "
+                        "benchmarks/vs_sb3_cartpole.csv and benchmarks/vs_sb3_pendulum.csv)")
     args = parser.parse_args()
     torch.set_num_threads(1)
 
@@ -176,6 +180,11 @@ def main():
                                               medians.get(("sb3", name)) if lib == "pgcourse" else None)
         print(line)
     print(f"total {time.perf_counter() - start:.0f} s; load average after: {os.getloadavg()[0]:.1f}")
+    if args.csv:
+        rows = [dict(library=lib, algorithm=name, env=env_id, seed=seed, steps=steps, seconds=seconds)
+                for (lib, name), res in results.items() for seed, (steps, seconds) in zip(seeds, res)]
+        pd.DataFrame(rows).to_csv(args.csv, index=False, float_format="%.4g")
+        print(f"wrote {args.csv}")
 
 
 if __name__ == "__main__":
