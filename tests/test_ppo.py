@@ -121,8 +121,8 @@ def first_eval_above(module, config, seed, target):
     return int(hits["step"].iloc[0]) if len(hits) else None
 
 
-# Learning checks.  The thresholds hold on seeds 0-19 (checked when they were set); the test
-# runs two seeds.
+# Learning checks.  The thresholds hold on seeds 0-19 (checked when they were set: PPO needed at
+# most 20,887 steps, TRPO at most 60,640); the tests run two seeds and stop at the threshold.
 @pytest.mark.parametrize("seed", [0, 1])
 def test_ppo_learns_cartpole(seed):
     config = ppo.Config(total_steps=40_000, eval_every=4, stop_return=400)
@@ -131,5 +131,21 @@ def test_ppo_learns_cartpole(seed):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_trpo_learns_cartpole(seed):
-    config = trpo.Config(total_steps=40_000, eval_every=2, stop_return=400)
+    config = trpo.Config(total_steps=80_000, eval_every=2, stop_return=400)
     assert first_eval_above(trpo, config, seed, 400) is not None
+
+
+@pytest.mark.parametrize("method", ["TRPO", "PPO KL penalty"])
+def test_chapter_8_cache_is_what_its_script_gives(method):
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import trust_region_curves
+
+    cached = pd.read_csv(trust_region_curves.OUT)
+    trust_region_curves.check(cached, method, seed=1, total_steps=3_000)
+    with pytest.raises(RuntimeError, match="out of date"):
+        trust_region_curves.check(cached.assign(kl=cached.kl * 1.01), method, seed=1, total_steps=3_000)
