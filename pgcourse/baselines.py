@@ -9,9 +9,10 @@ and it stays unbiased for any b_t that does not depend on a_t or on anything aft
 compares:
 
 =============================  ==========================================================
-``constant_baseline``          b = mean of the returns
-``normalize_returns``          (G - mean) / std over the batch (Algorithm 4)
+``constant_baseline``          b = mean of the returns (Algorithm 4, standardised over the batch,
+                               is :func:`pgcourse.returns.normalize`)
 ``optimal_constant_baseline``  b = sum_i |grad log P(tau_i)|^2 R_i / sum_i |grad log P(tau_i)|^2
+                               (:func:`pgcourse.score.optimal_constant_baseline` itself)
 ``time_baseline``              b_t = mean of G_t over the episodes still running at time t
 ``ValueBaseline``              b(s_t) = V_phi(s_t), a network fitted by regression on G_t
 =============================  ==========================================================
@@ -27,15 +28,14 @@ g^(i) = sum_t grad_theta log pi_theta(a_t | s_t) psi_t, for one or several choic
 
 import numpy as np
 import torch
-from torch.func import functional_call, grad, vmap
+from torch.func import functional_call
 
-from pgcourse import returns as _returns
-from pgcourse import score as _score
 from pgcourse.policies import ValueMLP
+from pgcourse.score import optimal_constant_baseline  # the one implementation (Chapters 2 and 4)
+from pgcourse.score import per_sample_scores
 
 __all__ = [
     "constant_baseline",
-    "normalize_returns",
     "optimal_constant_baseline",
     "time_baseline",
     "ValueBaseline",
@@ -64,38 +64,17 @@ def _like(result, reference):
 
 
 def constant_baseline(returns):
-    """b = the mean of ``returns`` (the returns R(tau) of the episodes, or the G_t of all steps)."""
+    """b = the mean of ``returns`` (the returns R(tau) of the episodes, or the G_t of all steps).
+
+    Book: Chapter 4, section baselines-constant.
+    """
     return float(_numpy(returns).mean())
-
-
-def normalize_returns(returns, eps=1e-8):
-    """Algorithm 4: (G - mean(G)) / (std(G) + eps) over the whole batch.
-
-    Subtracting the mean is a constant baseline; dividing by the standard deviation rescales the
-    step so that its size does not depend on the scale of the rewards.
-    """
-    return _returns.normalize(returns, eps)
-
-
-def optimal_constant_baseline(scores, episode_returns, per_parameter=False):
-    r"""The variance-minimising constant baseline of Greensmith, Bartlett and Baxter (2004).
-
-    ``scores`` has shape (m, d): row i is grad_theta log P(tau_i | theta) = sum_t grad log pi(a_t|s_t)
-    (see :func:`trajectory_scores`); ``episode_returns`` has shape (m,). For the estimator
-    g = grad log P(tau) (R(tau) - b),
-
-    * ``per_parameter=False``: one number, b* = sum_i |g_i|^2 R_i / sum_i |g_i|^2, which minimises
-      the trace of the covariance (the sum of the variances of all d coordinates);
-    * ``per_parameter=True``: a vector, b*_k = sum_i g_ik^2 R_i / sum_i g_ik^2, which minimises the
-      variance of each coordinate k separately (so the trace at least as well).
-
-    numpy in, numpy out (a float or an array); torch in, torch out.
-    """
-    return _score.optimal_constant_baseline(scores, episode_returns, per_component=per_parameter)
 
 
 def time_baseline(returns, episode_ends):
     """b_t = mean of G_t over the episodes of the batch that are still running at time t.
+
+    Book: Chapter 4, section baselines-time-state.
 
     ``returns`` (T,) are the reward-to-go values G_t of a stream of whole episodes and
     ``episode_ends`` (T,) marks their last steps; the result has shape (T,), the baseline of each
@@ -153,18 +132,21 @@ class ValueBaseline:
 def step_scores(policy, obs, actions):
     """Per-step scores grad_theta log pi_theta(a_t | s_t), one flattened row per step: (T, d).
 
-    The parameters are concatenated in the order of ``policy.named_parameters()``. Computed for all
-    steps at once with ``torch.func`` (a vectorised map of the gradient of one log-probability).
+    Book: Chapter 2, section score-autodiff (the score of a network policy, by autodiff).
+
+    :func:`pgcourse.score.per_sample_scores` with the module's parameters as theta, the actions
+    as samples and the observations as their inputs; the parameters are concatenated in the
+    order of ``policy.named_parameters()``.
     """
-    params = {k: v.detach() for k, v in policy.named_parameters()}
+    params = dict(policy.named_parameters())
     obs = torch.as_tensor(_numpy(obs), dtype=torch.float32)
     actions = torch.as_tensor(_numpy(actions))
 
-    def log_prob(p, s, a):
-        return functional_call(policy, p, (s.unsqueeze(0),)).log_prob(a.unsqueeze(0)).squeeze(0)
+    def dist_fn(p, s):  # pi_theta(. | s) for one state, as a batch of one (as the policy expects)
+        return functional_call(policy, p, (s.unsqueeze(0),))
 
-    per_param = vmap(grad(log_prob), in_dims=(None, 0, 0))(params, obs, actions)
-    return torch.cat([per_param[k].reshape(len(obs), -1) for k in params], dim=1)
+    scores = per_sample_scores(dist_fn, params, actions, inputs=obs)
+    return torch.cat([scores[k].reshape(len(obs), -1) for k in params], dim=1)
 
 
 def episode_gradients(policy, obs, actions, episode_ends, psi, chunk=2048):

@@ -9,9 +9,9 @@ rollouts use because it is several times faster per step; any policy without it 
 ==============================  =========================================================
 class                           pi_theta(a | s)
 ==============================  =========================================================
-``BernoulliLogistic``           a ~ Bernoulli(sigmoid(theta^T phi(s)))
-``LinearSoftmax``               pi(a|s) proportional to exp(theta^T phi(s, a))
-``LinearGaussian``              a ~ N(theta^T phi(s), sigma^2 I), sigma fixed
+``BernoulliLogistic``           a ~ Bernoulli(sigmoid(theta^T x(s)))
+``LinearSoftmax``               pi(a|s) proportional to exp(theta^T x(s, a))
+``LinearGaussian``              a ~ N(theta^T x(s), sigma^2 I), sigma fixed
 ``CategoricalMLP``              softmax of the logits of a multilayer perceptron
 ``GaussianMLP``                 N(mu_theta(s), diag(sigma^2)), log sigma learned, state-free
 ``DeterministicMLP``            a = action_scale * tanh(mlp(s))
@@ -27,8 +27,9 @@ from torch import nn
 from torch.distributions import Bernoulli, Categorical, Independent, Normal
 
 # Argument validation in torch.distributions costs more than the small networks of this course
-# in a rollout loop; the distributions built here get valid parameters by construction.
-torch.distributions.Distribution.set_default_validate_args(False)
+# in a rollout loop. The distributions built here get valid parameters by construction, so each
+# of them switches it off for itself (validate_args=False), and nothing else is affected.
+_NO_CHECKS = {"validate_args": False}
 
 
 def mlp(sizes, activation=nn.Tanh, output_activation=None):
@@ -49,20 +50,20 @@ def _as_tensor(obs):
 
 
 class BernoulliLogistic(nn.Module):
-    """pi(a=1 | s) = sigmoid(theta^T phi(s)) for a binary action; ``obs`` is phi(s)."""
+    """pi(a=1 | s) = sigmoid(theta^T x(s)) for a binary action; ``obs`` is x(s)."""
 
     def __init__(self, n_features):
         super().__init__()
         self.theta = nn.Parameter(torch.zeros(n_features))
 
     def forward(self, obs):
-        return Bernoulli(logits=_as_tensor(obs) @ self.theta)
+        return Bernoulli(logits=_as_tensor(obs) @ self.theta, **_NO_CHECKS)
 
 
 class LinearSoftmax(nn.Module):
-    """pi(a | s) = exp(theta^T phi(s, a)) / sum_b exp(theta^T phi(s, b)).
+    """pi(a | s) = exp(theta^T x(s, a)) / sum_b exp(theta^T x(s, b)).
 
-    ``features`` is phi(s, .), a tensor of shape (..., n_actions, n_features).
+    ``features`` is x(s, .), a tensor of shape (..., n_actions, n_features).
     """
 
     def __init__(self, n_features, n_actions):
@@ -71,11 +72,11 @@ class LinearSoftmax(nn.Module):
         self.theta = nn.Parameter(torch.zeros(n_features))
 
     def forward(self, features):
-        return Categorical(logits=_as_tensor(features) @ self.theta)
+        return Categorical(logits=_as_tensor(features) @ self.theta, **_NO_CHECKS)
 
 
 class LinearGaussian(nn.Module):
-    """a ~ N(theta^T phi(s), sigma^2 I) with a fixed standard deviation ``std``; ``obs`` is phi(s)."""
+    """a ~ N(theta^T x(s), sigma^2 I) with a fixed standard deviation ``std``; ``obs`` is x(s)."""
 
     def __init__(self, obs_dim, act_dim, std=1.0):
         super().__init__()
@@ -85,7 +86,7 @@ class LinearGaussian(nn.Module):
 
     def forward(self, obs):
         mu = self.mean(_as_tensor(obs))
-        return Independent(Normal(mu, self.std * torch.ones_like(mu)), 1)
+        return Independent(Normal(mu, self.std * torch.ones_like(mu), **_NO_CHECKS), 1, **_NO_CHECKS)
 
 
 class CategoricalMLP(nn.Module):
@@ -100,7 +101,7 @@ class CategoricalMLP(nn.Module):
         nn.init.zeros_(last.bias)
 
     def forward(self, obs):
-        return Categorical(logits=self.logits(_as_tensor(obs)))
+        return Categorical(logits=self.logits(_as_tensor(obs)), **_NO_CHECKS)
 
     def act(self, obs):
         """Sample a ~ pi(.|s) and return (a, log pi(a|s)), as ``forward(obs)`` would, but faster.
@@ -135,7 +136,7 @@ class GaussianMLP(nn.Module):
 
     def forward(self, obs):
         mu = self.mean(_as_tensor(obs))
-        return Independent(Normal(mu, self.log_std.exp().expand_as(mu)), 1)
+        return Independent(Normal(mu, self.log_std.exp().expand_as(mu), **_NO_CHECKS), 1, **_NO_CHECKS)
 
     def act(self, obs):
         """Sample a ~ pi(.|s) and return (a, log pi(a|s)) without building a distribution object.

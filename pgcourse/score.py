@@ -52,6 +52,7 @@ from typing import Callable
 import numpy as np
 import torch
 from torch.distributions import Distribution
+from torch.func import grad, vmap
 
 __all__ = [
     "sample",
@@ -110,39 +111,41 @@ def sample(
         return dist.sample((n_samples,))
 
 
-def per_sample_scores(dist_fn: DistFn, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+def per_sample_scores(dist_fn: Callable, theta, x: torch.Tensor, inputs: torch.Tensor | None = None):
     r"""The scores g_i = grad_theta log p_theta(x_i) of n given samples, shape ``(n,) + theta.shape``.
 
+    Book: Chapter 2, section score-derivation-integral (the score); Chapter 2, section
+    score-autodiff (by autodiff, for a network policy).
+
+    ``x`` stacks the n samples along its first axis. Without ``inputs`` they share one
+    distribution ``dist_fn(theta)``, and a sample, of shape ``batch_shape + event_shape``, is one
+    draw (its log-probability is summed over ``batch_shape``). With ``inputs`` (n rows), sample i
+    has its own distribution ``dist_fn(theta, inputs[i])``: for a policy, x_i = a_i and
+    inputs[i] = s_i give g_i = grad_theta log pi_theta(a_i | s_i)
+    (:func:`pgcourse.baselines.step_scores` calls this for a torch module). ``theta`` is a tensor,
+    or a dict of named tensors such as a module's parameters; the scores then come as a dict of
+    the same names, each with a leading axis of n.
+
     Stacked, the scores are the n x d Jacobian G of the n log-probabilities with respect to theta.
-    A backward pass gives a vector-Jacobian product G^T v: a weighted sum of the rows, not the
-    rows themselves (that would take n passes). The "double backward" trick gets the d columns
-    instead: u(v) = G^T v is linear in a dummy vector v, so differentiating u . e_k with respect
-    to v gives the k-th column G e_k. That is d + 1 backward passes however large n is, with
-    nothing beyond ``torch.autograd.grad``. (Forward-mode autodiff or ``torch.func`` would give
-    the columns directly, but both load torch's compiler stack, which on import replaces
-    functions such as ``torch.manual_seed`` with wrapped versions.)
+    A backward pass gives a vector-Jacobian product G^T v, a weighted sum of the rows, not the rows
+    themselves (that would take n passes). ``torch.func.grad`` turns one sample's log-probability
+    into its score, and ``torch.func.vmap`` maps that over the n samples with batched tensor
+    operations, so all n rows come out of one vectorised pass. (The first call in a process
+    loads torch's compiler stack, which takes a few seconds.)
     """
-    theta = torch.as_tensor(theta).detach().clone().requires_grad_(True)
-    log_p = dist_fn(theta).log_prob(torch.as_tensor(x).detach())
-    log_p = log_p.reshape(log_p.shape[0], -1).sum(dim=1)  # a sample is one draw: sum over batch dims
-    n = log_p.shape[0]
-    no_scores = torch.zeros((n,) + theta.shape, dtype=log_p.dtype)
-    if not log_p.requires_grad:  # p_theta does not depend on theta at all
-        return no_scores
-    v = torch.zeros_like(log_p, requires_grad=True)
-    (vjp,) = torch.autograd.grad(log_p, theta, grad_outputs=v, create_graph=True, allow_unused=True)
-    if vjp is None:  # log p depends on something else, but not on theta
-        return no_scores
-    if not vjp.requires_grad:
-        raise RuntimeError(f"{type(dist_fn(theta)).__name__}.log_prob cannot be differentiated twice, "
-                           "which per_sample_scores needs")
-    columns = []
-    for k in range(theta.numel()):
-        e_k = torch.zeros(theta.numel(), dtype=vjp.dtype)
-        e_k[k] = 1.0
-        (column,) = torch.autograd.grad(vjp, v, grad_outputs=e_k.reshape(theta.shape), retain_graph=True, allow_unused=True)
-        columns.append(torch.zeros_like(log_p) if column is None else column)
-    return torch.stack(columns, dim=1).reshape((n,) + theta.shape).detach()
+    detach = lambda t: torch.as_tensor(t).detach()  # noqa: E731
+    theta = {k: detach(v) for k, v in theta.items()} if isinstance(theta, dict) else detach(theta)
+    x = detach(x)
+
+    def log_p(theta, x_i, *input_i):  # one sample is one draw: sum over the batch dimensions
+        return dist_fn(theta, *input_i).log_prob(x_i).sum()
+
+    if inputs is None:
+        # one ordinary pass first: inside vmap, the check of torch.distributions that every x_i
+        # is in the support would fail with an unhelpful message instead of its own
+        dist_fn(theta).log_prob(x)
+        return vmap(grad(log_p), in_dims=(None, 0))(theta, x)
+    return vmap(grad(log_p), in_dims=(None, 0, 0))(theta, x, detach(inputs))
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,14 +156,18 @@ def _squared_norms(scores: torch.Tensor) -> torch.Tensor:
     return scores.reshape(scores.shape[0], -1).pow(2).sum(dim=1)
 
 
-def optimal_constant_baseline(scores, f_values, per_component: bool = False):
+def optimal_constant_baseline(scores, f_values, per_parameter: bool = False):
     r"""The variance-minimising constant baseline, estimated from n samples.
+
+    Book: Chapter 2, section score-baselines; Chapter 4, section baselines-optimal (the same
+    formula with the trajectory scores grad log P(tau_i) and the returns R(tau_i):
+    :func:`pgcourse.baselines.optimal_constant_baseline` is this function).
 
     With scores g_i (shape ``(n,) + P``) and values f_i (shape ``(n,)``):
 
-        b* = sum_i ||g_i||^2 f_i / sum_i ||g_i||^2            (per_component=False, a scalar)
+        b* = sum_i ||g_i||^2 f_i / sum_i ||g_i||^2            (per_parameter=False, a scalar)
 
-    minimises the trace of the covariance of (f - b) g. With ``per_component=True`` every
+    minimises the trace of the covariance of (f - b) g. With ``per_parameter=True`` every
     component k of theta gets its own baseline b*_k = sum_i g_ik^2 f_i / sum_i g_ik^2 (shape P),
     which minimises each component's variance separately (so the trace too, at least as well).
     Numpy in -> numpy out, torch in -> torch out. Computed from the same samples it is used on,
@@ -169,7 +176,7 @@ def optimal_constant_baseline(scores, f_values, per_component: bool = False):
     is_numpy = not isinstance(scores, torch.Tensor)
     g = torch.as_tensor(scores, dtype=torch.float64)
     f = torch.as_tensor(f_values, dtype=torch.float64)
-    if per_component:
+    if per_parameter:
         w = g.pow(2)  # (n, *P)
         f = f.reshape((-1,) + (1,) * (g.dim() - 1))
         b = (w * f).sum(dim=0) / w.sum(dim=0)
@@ -177,7 +184,7 @@ def optimal_constant_baseline(scores, f_values, per_component: bool = False):
         w = _squared_norms(g)  # (n,)
         b = (w * f).sum() / w.sum()
     if is_numpy:
-        return b.numpy() if per_component else float(b)
+        return b.numpy() if per_parameter else float(b)
     return b.to(scores.dtype)
 
 
@@ -400,42 +407,42 @@ def _out(x: torch.Tensor, return_numpy: bool, dtype: torch.dtype):
 
 
 def softmax_score(theta, features, action):
-    r"""Score of a softmax policy over features, grad_theta log pi_theta(a|s) = phi(s,a) - E_pi[phi(s,.)].
+    r"""Score of a softmax policy over features, grad_theta log pi_theta(a|s) = x(s,a) - E_pi[x(s,.)].
 
-    pi_theta(a|s) = exp(theta^T phi(s,a)) / sum_a' exp(theta^T phi(s,a')).
+    pi_theta(a|s) = exp(theta^T x(s,a)) / sum_a' exp(theta^T x(s,a')).
 
-    theta : (d,).  features : phi(s, .) for every action, shape ``(..., n_actions, d)``.
+    theta : (d,).  features : x(s, .) for every action, shape ``(..., n_actions, d)``.
     action : integer actions, shape ``(...)``.  Returns the scores, shape ``(..., d)``.
     Numpy in -> numpy out, torch in -> torch out. Computed in closed form, without autograd.
     """
-    (theta, phi, action), return_numpy, dtype = _to_torch(theta, features, action)
-    theta, phi = theta.double(), phi.double()
-    logits = phi @ theta  # (..., n_actions)
+    (theta, x, action), return_numpy, dtype = _to_torch(theta, features, action)
+    theta, x = theta.double(), x.double()
+    logits = x @ theta  # (..., n_actions)
     pi = torch.softmax(logits, dim=-1)  # stable: softmax subtracts the max logit
-    expected_phi = (pi.unsqueeze(-1) * phi).sum(dim=-2)  # E_pi[phi(s, .)], (..., d)
-    index = action.long()[..., None, None].expand(*action.shape, 1, phi.shape[-1])
-    phi_taken = phi.gather(-2, index).squeeze(-2)  # phi(s, a), (..., d)
-    return _out(phi_taken - expected_phi, return_numpy, dtype)
+    expected_x = (pi.unsqueeze(-1) * x).sum(dim=-2)  # E_pi[x(s, .)], (..., d)
+    index = action.long()[..., None, None].expand(*action.shape, 1, x.shape[-1])
+    x_taken = x.gather(-2, index).squeeze(-2)  # x(s, a), (..., d)
+    return _out(x_taken - expected_x, return_numpy, dtype)
 
 
 def gaussian_score(mean_params, features, action, sigma):
-    r"""Score of a Gaussian policy with linear mean, grad_theta log pi = (a - mu(s)) phi(s) / sigma^2.
+    r"""Score of a Gaussian policy with linear mean, grad_theta log pi = (a - mu(s)) x(s) / sigma^2.
 
-    pi_theta(a|s) = N(a; mu(s), sigma^2) with mu(s) = phi(s)^T theta and a fixed sigma.
+    pi_theta(a|s) = N(a; mu(s), sigma^2) with mu(s) = x(s)^T theta and a fixed sigma.
 
     Scalar actions: theta (d,), features (..., d), action (...) -> scores (..., d).
-    Vector actions (diagonal Gaussian, mu(s) = phi(s)^T theta with theta (d, k)): features
+    Vector actions (diagonal Gaussian, mu(s) = x(s)^T theta with theta (d, k)): features
     (..., d), action (..., k), sigma a number or (k,) -> scores (..., d, k), entry [j, i] =
-    (a_i - mu_i(s)) phi_j(s) / sigma_i^2.
+    (a_i - mu_i(s)) x_j(s) / sigma_i^2.
     Numpy in -> numpy out, torch in -> torch out. Computed in closed form, without autograd.
     """
-    (theta, phi, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
-    theta, phi, action, sigma = theta.double(), phi.double(), action.double(), sigma.double()
-    mu = phi @ theta  # (...) or (..., k)
+    (theta, x, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
+    theta, x, action, sigma = theta.double(), x.double(), action.double(), sigma.double()
+    mu = x @ theta  # (...) or (..., k)
     if theta.dim() == 1:
-        score = ((action - mu) / sigma**2).unsqueeze(-1) * phi
+        score = ((action - mu) / sigma**2).unsqueeze(-1) * x
     else:
-        score = phi.unsqueeze(-1) * ((action - mu) / sigma**2).unsqueeze(-2)
+        score = x.unsqueeze(-1) * ((action - mu) / sigma**2).unsqueeze(-2)
     return _out(score, return_numpy, dtype)
 
 
@@ -445,19 +452,19 @@ def gaussian_log_std_score(mean_params, features, action, sigma):
     Shapes as in :func:`gaussian_score`; the result has the shape of ``action`` (one entry per
     action dimension, for a state-independent log-std per dimension).
     """
-    (theta, phi, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
-    mu = phi.double() @ theta.double()
+    (theta, x, action, sigma), return_numpy, dtype = _to_torch(mean_params, features, action, sigma)
+    mu = x.double() @ theta.double()
     score = (action.double() - mu) ** 2 / sigma.double() ** 2 - 1.0
     return _out(score, return_numpy, dtype)
 
 
 def bernoulli_logistic_score(theta, features, action):
-    r"""Score of a logistic Bernoulli policy, grad_theta log pi = (a - sigmoid(theta^T phi(s))) phi(s).
+    r"""Score of a logistic Bernoulli policy, grad_theta log pi = (a - sigmoid(theta^T x(s))) x(s).
 
-    pi_theta(a=1|s) = sigmoid(theta^T phi(s)).  theta (d,), features (..., d), action in {0, 1}
+    pi_theta(a=1|s) = sigmoid(theta^T x(s)).  theta (d,), features (..., d), action in {0, 1}
     with shape (...).  Returns (..., d). Numpy in -> numpy out, torch in -> torch out.
     """
-    (theta, phi, action), return_numpy, dtype = _to_torch(theta, features, action)
-    phi = phi.double()
-    p = torch.sigmoid(phi @ theta.double())
-    return _out((action.double() - p).unsqueeze(-1) * phi, return_numpy, dtype)
+    (theta, x, action), return_numpy, dtype = _to_torch(theta, features, action)
+    x = x.double()
+    p = torch.sigmoid(x @ theta.double())
+    return _out((action.double() - p).unsqueeze(-1) * x, return_numpy, dtype)
