@@ -1,6 +1,7 @@
 """The ``pgcourse`` command line: check, release, grade (as ``make grade`` runs it), export, train."""
 
 import csv
+import dataclasses
 from pathlib import Path
 
 import pandas as pd
@@ -106,6 +107,22 @@ def test_train_evaluates_every_steps_and_stops_at_the_return(tmp_path, capsys):
                  "--eval-every", "1000", "--stop-return", "5", "--out", str(out), "--no-progress"]) == 0
     history = pd.read_csv(out / "history.csv")
     assert history["eval_return"].notna().sum() == 1 and history["eval_return"].notna().iloc[-1]
+
+
+def test_train_ppo_on_pendulum_picks_the_pendulum_defaults(tmp_path, monkeypatch):
+    from pgcourse.algos import ppo
+
+    used = []
+    train = ppo.train
+    monkeypatch.setattr(ppo, "train", lambda env, config, seed: used.append(config) or train(env, config, seed))
+    assert main(["train", "ppo", "--env", "Pendulum-v1", "--steps", "1", "--eval-every", "2048",
+                 "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    (config,) = used
+    assert config == dataclasses.replace(ppo.default_config("Pendulum-v1"), total_steps=1,
+                                         eval_every_steps=2048, progress=False)
+    assert config.gamma == 0.9 != ppo.Config().gamma
+    history = pd.read_csv(tmp_path / "run" / "history.csv")
+    assert history["step"].tolist() == [2048] and history["eval_return"].notna().all()
 
 
 def test_train_rejects_an_unknown_algorithm():

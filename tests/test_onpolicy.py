@@ -1,10 +1,11 @@
-"""pgcourse.algos.onpolicy: explained variance, minibatch indices, the approximate KL."""
+"""pgcourse.algos.onpolicy: explained variance, minibatch indices, the approximate KL, flat batches."""
 
 import numpy as np
 import torch
 from torch.distributions import Categorical, kl_divergence
 
-from pgcourse.algos.onpolicy import approx_kl, explained_variance, minibatches
+from pgcourse.algos.onpolicy import approx_kl, explained_variance, flat_batch, minibatches
+from pgcourse.rollout import Collector, make_vec_env
 
 
 def test_explained_variance():
@@ -39,3 +40,23 @@ def test_approx_kl_estimates_the_kl_of_old_to_new():
     liked = torch.tensor([0])
     assert new.log_prob(liked) > old.log_prob(liked)
     assert approx_kl(old.log_prob(liked), new.log_prob(liked)) > 0
+
+
+def test_flat_batch_keeps_each_step_with_its_own_observation_action_and_log_prob():
+    from pgcourse.policies import CategoricalMLP
+
+    torch.manual_seed(0)
+    envs = make_vec_env("CartPole-v1", 3)
+    policy = CategoricalMLP(4, 2, hidden=(8,))
+    batch = Collector(envs, seed=0).segment(policy, 5).to_torch()
+    envs.close()
+    flat = flat_batch(batch)
+    assert flat.obs.shape == (15, 4) and flat.actions.shape == flat.rewards.shape == flat.log_probs.shape == (15,)
+    # step t of environment i is row t * N + i, with every field of that step
+    for t in range(5):
+        for i in range(3):
+            row = t * 3 + i
+            torch.testing.assert_close(flat.obs[row], batch.obs[t, i])
+            assert flat.actions[row] == batch.actions[t, i] and flat.log_probs[row] == batch.log_probs[t, i]
+    with torch.no_grad():  # so the log-probabilities are still those of the flat observations
+        torch.testing.assert_close(policy(flat.obs).log_prob(flat.actions), flat.log_probs)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pgcourse import algos
-from pgcourse.algos import common, ppo, trpo
+from pgcourse.algos import onpolicy, ppo, trpo
 
 
 def test_clipped_surrogate_matches_a_hand_computation():
@@ -57,13 +57,13 @@ def test_clip_fraction_and_approx_kl():
     log_probs = torch.log(torch.tensor([0.7, 0.95, 1.1, 1.3]))
     assert ppo.clip_fraction(log_probs, old, 0.2).item() == pytest.approx(0.5)
     w = torch.tensor([0.7, 0.95, 1.1, 1.3])
-    assert common.approx_kl(log_probs, old).item() == pytest.approx(((w - 1) - torch.log(w)).mean().item())
+    assert onpolicy.approx_kl(old, log_probs).item() == pytest.approx(((w - 1) - torch.log(w)).mean().item())
 
 
-def test_minibatches_cover_every_index_once():
-    batches = common.minibatches(10, 4, torch.Generator().manual_seed(0))
-    assert [len(b) for b in batches] == [4, 4, 2]
-    assert sorted(torch.cat(batches).tolist()) == list(range(10))
+def test_the_shared_pieces_are_those_of_onpolicy():
+    assert ppo.approx_kl is onpolicy.approx_kl and ppo.minibatches is onpolicy.minibatches
+    assert ppo.explained_variance is trpo.explained_variance is onpolicy.explained_variance
+    assert ppo.flat_batch is trpo.flat_batch is onpolicy.flat_batch
 
 
 @pytest.mark.parametrize("objective", ["clip", "kl"])
@@ -125,13 +125,13 @@ def first_eval_above(module, config, seed, target):
 # most 20,887 steps, TRPO at most 60,640); the tests run two seeds and stop at the threshold.
 @pytest.mark.parametrize("seed", [0, 1])
 def test_ppo_learns_cartpole(seed):
-    config = ppo.Config(total_steps=40_000, eval_every=4, stop_return=400)
+    config = ppo.Config(total_steps=40_000, eval_every_steps=1024, stop_return=400)
     assert first_eval_above(ppo, config, seed, 400) is not None
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_trpo_learns_cartpole(seed):
-    config = trpo.Config(total_steps=80_000, eval_every=2, stop_return=400)
+    config = trpo.Config(total_steps=80_000, eval_every_steps=1024, stop_return=400)
     assert first_eval_above(trpo, config, seed, 400) is not None
 
 

@@ -4,8 +4,11 @@
 - :func:`minibatches`, shuffled minibatch indices over a batch, for algorithms that take several
   gradient steps on one batch of experience;
 - :func:`approx_kl`, a sample estimate of KL(pi_old || pi_theta) from log-probabilities, to watch
-  (or limit) how far one update moves the policy.
+  (or limit) how far one update moves the policy;
+- :func:`flat_batch`, a (T, N) batch as T*N steps, the shape minibatches index.
 """
+
+import dataclasses
 
 import numpy as np
 import torch
@@ -43,3 +46,12 @@ def approx_kl(old_log_probs, log_probs):
     """
     log_w = log_probs - old_log_probs
     return (log_w.exp() - 1.0 - log_w).mean()
+
+
+def flat_batch(batch):
+    """A torch :class:`pgcourse.rollout.Batch` with the (T, N) axes of ``obs``, ``actions``,
+    ``rewards`` and ``log_probs`` merged into one axis of T*N steps (the other fields unchanged)."""
+    n = batch.rewards.numel()
+    fields = {name: getattr(batch, name).reshape(n, *getattr(batch, name).shape[2:])
+              for name in ("obs", "actions", "rewards", "log_probs")}
+    return dataclasses.replace(batch, **fields)

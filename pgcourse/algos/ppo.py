@@ -31,34 +31,32 @@ environment (:mod:`pgcourse.rollout`), and log pi is always of the unclipped sam
 """
 
 import dataclasses
-import time
 
 import numpy as np
 import torch
 from torch.distributions import Categorical, Independent, Normal, kl_divergence
 
 from pgcourse import returns
-from pgcourse.algos.common import approx_kl, explained_variance, flat_batch, minibatches, scoped_torch
-from pgcourse.algos.history import History
-from pgcourse.policies import ValueMLP, make_policy
-from pgcourse.rollout import Collector, make_vec_env
+from pgcourse.algos.onpolicy import approx_kl, explained_variance, flat_batch, minibatches
+from pgcourse.algos.run import Run, RunConfig, adam
 from pgcourse.trust_region import detached
 
 DEFAULT_ENV = "CartPole-v1"
 
 
 @dataclasses.dataclass
-class Config:
+class Config(RunConfig):
     """Settings of PPO; the defaults are for CartPole-v1 (``default_config`` has Pendulum-v1's).
 
     Tuned on seeds 100-109 of CartPole-v1 (time to a 475 evaluation, ``benchmarks/vs_sb3.py``):
     4 epochs of two minibatches (half the batch each) with a large step size took about a fifth
     of the seconds of 10 epochs of 64-step minibatches with lr 1e-3, at a similar number of
     environment steps (medians 0.97 s and 5.3 s on an overloaded 2-core machine).
+
+    The settings every algorithm has (``total_steps``, ``eval_every_steps``, ``eval_episodes``,
+    ``stop_return``, ``progress``) are those of :class:`pgcourse.algos.run.RunConfig`.
     """
 
-    total_steps: int = 100_000
-    """Environment steps to train for (the run stops after the first batch that reaches it)."""
     objective: str = "clip"
     """"clip": the clipped surrogate; "kl": the surrogate with the adaptive KL penalty."""
     num_envs: int = 8
@@ -93,14 +91,6 @@ class Config:
     """Hidden layer widths of the actor and of the critic."""
     log_std_init: float = 0.0
     """Initial log sigma of a Gaussian policy (continuous actions only)."""
-    eval_every: int = 0
-    """Evaluate the deterministic policy every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation (column ``eval_return``)."""
-    stop_return: float | None = None
-    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 DEFAULTS = {
@@ -185,7 +175,7 @@ def ppo_update(policy, critic, optimizer, t, advantages, value_targets, config, 
         log_probs = dist.log_prob(t.actions)
         return {
             "kl": kl_divergence(old_dist, dist).mean().item(),
-            "approx_kl": approx_kl(log_probs, t.log_probs).item(),
+            "approx_kl": approx_kl(t.log_probs, log_probs).item(),
             "clip_fraction": clip_fraction(log_probs, t.log_probs, config.clip).item(),
             "policy_loss": policy_loss.item(),
             "value_loss": value_loss.item(),
@@ -208,33 +198,24 @@ def train(env_id, config=None, seed=0):
     """Train an actor and a critic with PPO; return ``(policy, history)``.
 
     ``config=None`` takes :func:`default_config` of ``env_id``.  ``history`` has one row per
-    iteration: ``step``, ``mean_return`` (episodes that finished in the iteration, NaN if none),
-    ``wall_time`` (seconds of training, evaluations excluded), ``kl``, ``approx_kl``,
-    ``clip_fraction``, ``beta`` (the coefficient used in the iteration; NaN for "clip"),
-    ``policy_loss``, ``value_loss``, ``entropy``, ``explained_variance``, and ``eval_return``
-    when evaluating.
+    iteration: ``iteration``, ``step``, ``mean_return`` (episodes that finished in the iteration,
+    NaN if none), ``kl``, ``approx_kl``, ``clip_fraction``, ``beta`` (the coefficient used in the
+    iteration; NaN for "clip"), ``policy_loss``, ``value_loss``, ``entropy``,
+    ``explained_variance``, ``episodes``, ``wall_time`` (seconds of training, evaluations
+    excluded), and ``eval_return`` where an evaluation was made.
     """
     config = config or default_config(env_id)
     if config.objective not in ("clip", "kl"):
         raise ValueError(f"objective must be 'clip' or 'kl', not {config.objective!r}")
-    with scoped_torch(seed):
-        envs = make_vec_env(env_id, config.num_envs)
-        collector = Collector(envs, seed=seed)
-        kwargs = {"log_std_init": config.log_std_init} if hasattr(envs.single_action_space, "low") else {}
-        policy = make_policy(envs.single_observation_space, envs.single_action_space, config.hidden, **kwargs)
-        critic = ValueMLP(envs.single_observation_space.shape[0], config.hidden)
-        optimizer = torch.optim.Adam([
-            {"params": policy.parameters(), "lr": config.lr},
-            {"params": critic.parameters(), "lr": config.value_lr or config.lr},
-        ])
-        generator = torch.Generator().manual_seed(seed)
+    with Run("ppo", env_id, config, seed, num_envs=config.num_envs) as run:
+        continuous = hasattr(run.envs.single_action_space, "low")
+        policy = run.make_policy(config.hidden, **({"log_std_init": config.log_std_init} if continuous else {}))
+        critic = run.make_critic(config.hidden)
+        optimizer = adam((policy, config.lr), (critic, config.value_lr or config.lr))
+        generator = torch.Generator().manual_seed(seed)  # the minibatch order
         beta = config.beta_init
-
-        history = History("ppo", env_id, config, seed)
-        wall = 0.0
-        while not history.done(collector.total_steps):
-            start = time.perf_counter()
-            batch = collector.segment(policy, config.n_steps, value_fn=critic)
+        while not run.done():
+            batch = run.collector.segment(policy, config.n_steps, value_fn=critic)
             advantages = returns.gae(batch.rewards, batch.values, batch.next_values, config.gamma,
                                      config.lam, episode_ends=batch.episode_ends)
             value_targets = advantages + batch.values
@@ -245,17 +226,11 @@ def train(env_id, config=None, seed=0):
             row_beta = beta if config.objective == "kl" else np.nan
             if config.objective == "kl":
                 beta = update_beta(beta, stats["kl"], config.kl_target)
-            wall += time.perf_counter() - start
-
-            row = {
-                "step": collector.total_steps,
+            run.log({
                 "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
-                "wall_time": wall,
                 **stats,
                 "beta": row_beta,
                 "explained_variance": explained_variance(batch.values, value_targets),
                 "episodes": len(batch.episode_returns),
-            }
-            history.log(policy, row)
-        envs.close()
-        return policy, history.table()
+            }, policy)
+        return policy, run.table()

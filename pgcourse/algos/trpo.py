@@ -27,17 +27,14 @@ value function is refitted only afterwards.
 """
 
 import dataclasses
-import time
 
 import numpy as np
 import torch
 
 from pgcourse import returns
-from pgcourse.algos.common import explained_variance, flat_batch, scoped_torch
-from pgcourse.algos.history import History
+from pgcourse.algos.onpolicy import explained_variance, flat_batch
+from pgcourse.algos.run import Run, RunConfig
 from pgcourse.baselines import ValueBaseline
-from pgcourse.policies import make_policy
-from pgcourse.rollout import Collector, make_vec_env
 from pgcourse.trust_region import (backtracking_line_search, detached, fisher_vector_product,
                                    flat_grad, flat_params, natural_step, set_flat_params)
 
@@ -45,16 +42,17 @@ DEFAULT_ENV = "CartPole-v1"
 
 
 @dataclasses.dataclass
-class Config:
+class Config(RunConfig):
     """Settings of TRPO; the defaults are for CartPole-v1.
 
     Tuned on seeds 100-109 (``benchmarks/vs_sb3.py``): the refit of V_phi dominates the time of an
     iteration, and 5 epochs of 128-step minibatches instead of 10 of 64 cut the median time to a
     475 evaluation from 2.2 s to 0.7 s, at no cost in environment steps.
+
+    The settings every algorithm has (``total_steps``, ``eval_every_steps``, ``eval_episodes``,
+    ``stop_return``, ``progress``) are those of :class:`pgcourse.algos.run.RunConfig`.
     """
 
-    total_steps: int = 100_000
-    """Environment steps to train for (the run stops after the first batch that reaches it)."""
     num_envs: int = 4
     """N, parallel copies of the environment."""
     n_steps: int = 128
@@ -79,14 +77,6 @@ class Config:
     """Minibatch size of the value regression."""
     hidden: tuple = (64, 64)
     """Hidden layer widths of the policy and of the value network."""
-    eval_every: int = 0
-    """Evaluate the deterministic policy every this many iterations (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per evaluation (column ``eval_return``)."""
-    stop_return: float | None = None
-    """Stop as soon as an evaluation reaches this mean return (None: train to total_steps)."""
-    progress: bool | None = None
-    """Show a progress bar (None: only in interactive use)."""
 
 
 def trpo_step(policy, obs, actions, old_log_probs, advantages, max_kl, damping=0.1, cg_iters=10,
@@ -124,23 +114,18 @@ def trpo_step(policy, obs, actions, old_log_probs, advantages, max_kl, damping=0
 def train(env_id, config=Config(), seed=0):
     """Train a policy with TRPO; return ``(policy, history)``.
 
-    ``history`` has one row per iteration: ``step``, ``mean_return`` (episodes that finished in the
-    iteration, NaN if none), ``wall_time`` (seconds of training, evaluations excluded), ``kl``,
-    ``improvement``, ``expected_improvement``, ``backtracks``, ``step_norm``, ``value_loss``,
-    ``entropy``, ``explained_variance``, and ``eval_return`` when evaluating.
+    ``history`` has one row per iteration: ``iteration``, ``step``, ``mean_return`` (episodes that
+    finished in the iteration, NaN if none), ``kl``, ``improvement``, ``expected_improvement``,
+    ``backtracks``, ``step_norm``, ``value_loss``, ``entropy``, ``explained_variance``,
+    ``episodes``, ``wall_time`` (seconds of training, evaluations excluded), and ``eval_return``
+    where an evaluation was made.
     """
-    with scoped_torch(seed):
-        envs = make_vec_env(env_id, config.num_envs)
-        collector = Collector(envs, seed=seed)
-        policy = make_policy(envs.single_observation_space, envs.single_action_space, config.hidden)
-        baseline = ValueBaseline(envs.single_observation_space.shape[0], config.hidden, lr=config.value_lr,
+    with Run("trpo", env_id, config, seed, num_envs=config.num_envs) as run:
+        policy = run.make_policy(config.hidden)
+        baseline = ValueBaseline(run.envs.single_observation_space.shape[0], config.hidden, lr=config.value_lr,
                                  epochs=config.value_epochs, minibatch_size=config.value_minibatch, seed=seed)
-
-        history = History("trpo", env_id, config, seed)
-        wall = 0.0
-        while not history.done(collector.total_steps):
-            start = time.perf_counter()
-            batch = collector.segment(policy, config.n_steps, value_fn=baseline.net)
+        while not run.done():
+            batch = run.collector.segment(policy, config.n_steps, value_fn=baseline.net)
             adv = returns.gae(batch.rewards, batch.values, batch.next_values, config.gamma, config.lam,
                               episode_ends=batch.episode_ends)
             targets = adv + batch.values
@@ -149,20 +134,15 @@ def train(env_id, config=Config(), seed=0):
             stats = trpo_step(policy, t.obs, t.actions, t.log_probs, adv_t, config.max_kl, config.damping,
                               config.cg_iters, config.max_backtracks)
             value_loss = baseline.fit(t.obs, targets.reshape(-1))  # for the next batch
-            wall += time.perf_counter() - start
 
             with torch.no_grad():
                 entropy = policy(t.obs).entropy().mean().item()
-            row = {
-                "step": collector.total_steps,
+            run.log({
                 "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
-                "wall_time": wall,
                 **stats,
                 "value_loss": value_loss,
                 "entropy": entropy,
                 "explained_variance": explained_variance(batch.values, targets),
                 "episodes": len(batch.episode_returns),
-            }
-            history.log(policy, row)
-        envs.close()
-        return policy, history.table()
+            }, policy)
+        return policy, run.table()
