@@ -5,8 +5,10 @@ Protocol, the same for both libraries:
 * CartPole-v1 is solved at the first evaluation whose mean return over 20 deterministic episodes
   is at least 475; Pendulum-v1 at the first with a mean of at least -250.
 * Evaluations come about every ``--eval-every`` environment steps (at the first iteration or
-  rollout boundary past each multiple), on fresh episodes every time, all with
-  :func:`pgcourse.rollout.evaluate`; their time is excluded from the clock.
+  rollout boundary past each multiple), on fresh episodes every time, and their time is excluded
+  from the clock: both sides keep their books with :class:`pgcourse.history.History` and
+  evaluate with :class:`pgcourse.history.PolicyEvaluation` (the k-th evaluation of a run with
+  seed s plays the same episodes whichever library trained the policy).
 * One torch thread; the seeds are interleaved (seed 0 of every algorithm, then seed 1, ...) so
   that the load of a busy machine falls on both sides alike.
 * pgcourse runs its algorithms' defaults; Stable-Baselines3 (and sb3-contrib for TRPO) runs the
@@ -29,7 +31,7 @@ import pandas as pd
 import torch
 
 from pgcourse import algos
-from pgcourse.rollout import evaluate, make_vec_env
+from pgcourse.history import History, PolicyEvaluation
 
 
 def linear(start):
@@ -54,26 +56,22 @@ TARGET = {"CartPole-v1": 475.0, "Pendulum-v1": -250.0}
 EVAL_EPISODES = 20
 
 
-def eval_seed(seed, k):
-    """The seed of the k-th evaluation of a run: fresh episodes each time, as History does."""
-    return 10_000 * (seed + 1) + 100 * k
+def first_solve(history, env_id):
+    """(steps, seconds) of the first evaluation >= target in a history table, or (None, seconds trained)."""
+    hits = history[history["eval_return"] >= TARGET[env_id]] if "eval_return" in history else history[:0]
+    if len(hits):
+        return int(hits["step"].iloc[0]), float(hits["wall_time"].iloc[0])
+    return None, float(history["wall_time"].iloc[-1])
 
 
 def run_pgcourse(name, env_id, seed, max_steps, eval_every_steps):
     """(steps, seconds) of the first evaluation >= target, or (None, seconds trained)."""
     module = algos.get(name)
     config = module.default_config(env_id) if hasattr(module, "default_config") else module.Config()
-    per_iteration = getattr(config, "num_envs", 1) * getattr(config, "n_steps", 0)
-    if name == "vpg":  # whole episodes: about 4 x 250 steps per iteration near the target
-        per_iteration = 500
-    config = dataclasses.replace(config, total_steps=max_steps, eval_episodes=EVAL_EPISODES, progress=False,
-                                 eval_every=max(1, round(eval_every_steps / per_iteration)),
-                                 stop_return=TARGET[env_id])
+    config = dataclasses.replace(config, total_steps=max_steps, eval_every_steps=eval_every_steps,
+                                 eval_episodes=EVAL_EPISODES, stop_return=TARGET[env_id], progress=False)
     _, history = module.train(env_id, config, seed=seed)
-    hits = history[history["eval_return"] >= TARGET[env_id]]
-    if len(hits):
-        return int(hits["step"].iloc[0]), float(hits["wall_time"].iloc[0])
-    return None, float(history["wall_time"].iloc[-1])
+    return first_solve(history, env_id)
 
 
 def run_sb3(name, env_id, seed, max_steps, eval_every_steps):
@@ -87,42 +85,38 @@ def run_sb3(name, env_id, seed, max_steps, eval_every_steps):
     cls = {"ppo": PPO, "a2c": A2C, "trpo": TRPO}[name]
     env = sb3_vec_env(env_id, n_envs=zoo["n_envs"], seed=seed)
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **zoo["kwargs"])
-    eval_envs = make_vec_env(env_id, EVAL_EPISODES)
 
     def policy(obs):  # what pgcourse.rollout.evaluate calls: observations -> deterministic actions
         return torch.as_tensor(model.predict(obs.numpy(), deterministic=True)[0])
 
-    class Evaluate(BaseCallback):
-        """Evaluate at rollout boundaries (after each update); stop the clock meanwhile."""
+    with PolicyEvaluation(env_id, EVAL_EPISODES, seed) as evaluation:
+        history = History(max_steps, evaluation, eval_every_steps, stop_return=TARGET[env_id],
+                          progress_bar=False)
 
-        def _on_training_start(self):
-            self.next_eval, self.k, self.result = eval_every_steps, 0, None
-            self.excluded, self.start = 0.0, time.perf_counter()
+        class Evaluate(BaseCallback):
+            """Log (and evaluate when due) at rollout boundaries, after each update, as pgcourse
+            logs after each iteration; stop once an evaluation reaches the target."""
 
-        def _on_rollout_start(self):
-            if self.result is not None or self.num_timesteps < self.next_eval:
-                return
-            paused = time.perf_counter()
-            trained = paused - self.start - self.excluded
-            score = evaluate(eval_envs, policy, EVAL_EPISODES, seed=eval_seed(seed, self.k))
-            self.excluded += time.perf_counter() - paused
-            self.k += 1
-            self.next_eval += eval_every_steps
-            if score >= TARGET[env_id]:
-                self.result = (self.num_timesteps, trained)
+            def _on_training_start(self):
+                history.start()
 
-        def _on_step(self):
-            return self.result is None and self.num_timesteps < max_steps
+            def _log(self):
+                if self.num_timesteps > history.steps:
+                    history.log({"step": self.num_timesteps}, learner=policy)
 
-    callback = Evaluate()
-    model.learn(total_timesteps=zoo["n_timesteps"] if max_steps <= zoo["n_timesteps"] else max_steps,
-                callback=callback)
-    env.close()
-    eval_envs.close()
-    if callback.result is not None:
-        steps, seconds = callback.result
-        return int(steps), float(seconds)
-    return None, time.perf_counter() - callback.start - callback.excluded
+            def _on_rollout_start(self):
+                self._log()
+
+            def _on_training_end(self):  # the last update is evaluated too
+                if not history.done(self.num_timesteps):
+                    self._log()
+
+            def _on_step(self):
+                return not history.done(self.num_timesteps)
+
+        model.learn(total_timesteps=max(zoo["n_timesteps"], max_steps), callback=Evaluate())
+        env.close()
+        return first_solve(history.table(), env_id)
 
 
 def summary(label, results, reference=None):
