@@ -121,8 +121,9 @@ def first_eval_above(module, config, seed, target):
     return int(hits["step"].iloc[0]) if len(hits) else None
 
 
-# Learning checks.  The thresholds hold on seeds 0-19 (checked when they were set: PPO needed at
-# most 20,887 steps, TRPO at most 60,640); the tests run two seeds and stop at the threshold.
+# Learning checks.  The thresholds hold on seeds 0-19 (checked with these settings, evaluations
+# every 1,024 steps on fresh episodes: PPO needed at most 14,378 steps, TRPO at most 29,787); the
+# tests run two seeds and stop at the threshold.
 @pytest.mark.parametrize("seed", [0, 1])
 def test_ppo_learns_cartpole(seed):
     config = ppo.Config(total_steps=40_000, eval_every_steps=1024, stop_return=400)
