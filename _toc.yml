@@ -10,4 +10,5 @@ chapters:
   - file: book/05-actor-critic
   - file: book/06-gae
   - file: book/07-reward-shaping
+  - file: book/08-trust-regions
   - file: book/bibliography

@@ -1,0 +1,75 @@
+"""The learning curves Chapter 8 plots: a VPG step-size sweep, TRPO and PPO on CartPole-v1, PPO
+on Pendulum-v1.  Writes ``book/data/trust_regions.csv`` (one row per training iteration).
+
+Every run is deterministic given its seed, and a run with a smaller step budget is a prefix of
+the full run, so the chapter checks the file by re-running the first iterations of one seed of
+every method (``check``) and fails if they differ.
+
+    python benchmarks/trust_region_curves.py [--seeds 5]
+"""
+
+import argparse
+import dataclasses
+import pathlib
+
+import numpy as np
+import pandas as pd
+
+from pgcourse.algos import ppo, trpo, vpg
+
+OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "trust_regions.csv"
+LEARNING_RATES = (0.003, 0.01, 0.03, 0.1)
+
+
+def _vpg(lr):
+    return vpg, "CartPole-v1", vpg.Config(total_steps=30_000, lr=lr)
+
+
+METHODS = {
+    **{f"VPG lr={lr:g}": _vpg(lr) for lr in LEARNING_RATES},
+    "TRPO": (trpo, "CartPole-v1", trpo.Config(total_steps=40_000, eval_every=4)),
+    "PPO clip": (ppo, "CartPole-v1", ppo.Config(total_steps=40_000, eval_every=8)),
+    "PPO KL penalty": (ppo, "CartPole-v1", ppo.Config(total_steps=40_000, eval_every=8, objective="kl")),
+    "PPO Pendulum": (ppo, "Pendulum-v1", dataclasses.replace(ppo.default_config("Pendulum-v1"),
+                                                           total_steps=100_000, eval_every=2,
+                                                           eval_episodes=10)),
+}
+COLUMNS = ["step", "mean_return", "eval_return", "kl", "clip_fraction", "beta", "backtracks"]
+
+
+def run(method, seed, total_steps=None):
+    """The history of ``method`` for ``seed`` (only COLUMNS; NaN where a method has none)."""
+    module, env_id, config = METHODS[method]
+    if total_steps is not None:
+        config = dataclasses.replace(config, total_steps=total_steps)
+    _, history = module.train(env_id, dataclasses.replace(config, progress=False), seed=seed)
+    return history.reindex(columns=COLUMNS).assign(method=method, seed=seed)[["method", "seed", *COLUMNS]]
+
+
+def check(cached, method, seed=0, total_steps=5_000):
+    """Re-run the first ``total_steps`` of ``method``/``seed``; raise if ``cached`` disagrees."""
+    fresh = run(method, seed, total_steps).reset_index(drop=True)
+    rows = cached[(cached.method == method) & (cached.seed == seed)].head(len(fresh)).reset_index(drop=True)
+    same = len(rows) == len(fresh) and np.allclose(rows[COLUMNS].to_numpy(float), fresh[COLUMNS].to_numpy(float),
+                                                   rtol=1e-3, atol=1e-6, equal_nan=True)
+    if not same:
+        raise RuntimeError(f"{OUT.name} is out of date for {method}: rerun python benchmarks/trust_region_curves.py")
+    return fresh
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=5)
+    args = parser.parse_args()
+    frames = []
+    for method in METHODS:
+        for seed in range(args.seeds):
+            frames.append(run(method, seed))
+            print(f"{method} seed {seed}: {len(frames[-1])} iterations", flush=True)
+    OUT.parent.mkdir(exist_ok=True)
+    pd.concat(frames).to_csv(OUT, index=False, float_format="%.6g")
+    print(f"wrote {OUT}")
+
+
+if __name__ == "__main__":
+    main()
