@@ -112,6 +112,8 @@ def clipped_surrogate_loss(log_probs, old_log_probs, advantages, clip=0.2):
     move w_t beyond 1 + eps when A_t > 0 (or below 1 - eps when A_t < 0), while a change that
     makes the objective worse is never clipped away.  ``old_log_probs`` and ``advantages`` are
     constants.
+
+    Book: Chapter 8, section tr-ppo (the clipped objective and its gradient).
     """
     w = torch.exp(log_probs - old_log_probs.detach())
     advantages = advantages.detach()
@@ -122,13 +124,18 @@ def kl_penalty_loss(log_probs, old_log_probs, advantages, kl, beta):
     r"""-(mean_t w_t A_t - beta * kl): the importance-sampled surrogate minus the KL penalty.
 
     ``kl`` is the mean KL(pi_old || pi_theta) over the same states (a differentiable tensor).
+
+    Book: Chapter 8, section tr-ppo (the KL-penalty version).
     """
     w = torch.exp(log_probs - old_log_probs.detach())
     return -((w * advantages.detach()).mean() - beta * kl)
 
 
 def update_beta(beta, kl, kl_target):
-    """The adaptive KL coefficient: double beta if kl > 1.5 d_targ, halve it if kl < d_targ / 1.5."""
+    """The adaptive KL coefficient: double beta if kl > 1.5 d_targ, halve it if kl < d_targ / 1.5.
+
+    Book: Chapter 8, section tr-ppo (the adaptive beta).
+    """
     if kl > 1.5 * kl_target:
         return beta * 2.0
     if kl < kl_target / 1.5:

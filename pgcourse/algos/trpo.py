@@ -85,6 +85,9 @@ def trpo_step(policy, obs, actions, old_log_probs, advantages, max_kl, damping=0
 
     Returns a dict: ``kl`` (mean KL after the step), ``improvement`` (of the surrogate),
     ``expected_improvement`` (g^T s of the accepted step), ``backtracks``, ``step_norm``.
+
+    Book: Chapter 8, sections tr-mm (the constrained problem and its approximations) and tr-cg
+    (the step and the line search).
     """
     params = list(policy.parameters())
     with torch.no_grad():
