@@ -27,11 +27,11 @@ def _vpg(lr):
 
 METHODS = {
     **{f"VPG lr={lr:g}": _vpg(lr) for lr in LEARNING_RATES},
-    "TRPO": (trpo, "CartPole-v1", trpo.Config(total_steps=40_000, eval_every=4)),
-    "PPO clip": (ppo, "CartPole-v1", ppo.Config(total_steps=40_000, eval_every=8)),
-    "PPO KL penalty": (ppo, "CartPole-v1", ppo.Config(total_steps=40_000, eval_every=8, objective="kl")),
+    "TRPO": (trpo, "CartPole-v1", trpo.Config(total_steps=40_000, eval_every_steps=2048)),
+    "PPO clip": (ppo, "CartPole-v1", ppo.Config(total_steps=40_000, eval_every_steps=2048)),
+    "PPO KL penalty": (ppo, "CartPole-v1", ppo.Config(total_steps=40_000, eval_every_steps=2048, objective="kl")),
     "PPO Pendulum": (ppo, "Pendulum-v1", dataclasses.replace(ppo.default_config("Pendulum-v1"),
-                                                           total_steps=100_000, eval_every=2,
+                                                           total_steps=100_000, eval_every_steps=4096,
                                                            eval_episodes=10)),
 }
 COLUMNS = ["step", "mean_return", "eval_return", "kl", "clip_fraction", "beta", "backtracks"]
