@@ -16,6 +16,7 @@ parts:
       - file: book/05-actor-critic
       - file: book/06-gae
       - file: book/07-reward-shaping
+      - file: book/08-trust-regions
       - file: book/09-pathwise
       - file: book/10-open-problems
   - chapters:

@@ -74,7 +74,8 @@ def cmd_train(args) -> int:
     if env is None:
         raise UsageError("give the environment with --env, e.g. --env CartPole-v1")
     check_env_id(env)
-    config = module.Config()
+    # An algorithm with per-environment defaults (ppo on Pendulum-v1) picks them here.
+    config = module.default_config(env) if hasattr(module, "default_config") else module.Config()
     changes = {"total_steps": args.steps} if args.steps is not None else {}
     if args.eval_every is not None:
         changes["eval_every_steps"] = args.eval_every

@@ -18,6 +18,8 @@ _MODULES = {
     "reinforce": "pgcourse.algos.reinforce",
     "vpg": "pgcourse.algos.vpg",
     "a2c": "pgcourse.algos.a2c",
+    "trpo": "pgcourse.algos.trpo",
+    "ppo": "pgcourse.algos.ppo",
     "ddpg": "pgcourse.algos.ddpg",
     # the three SVGs share one module; "module:name" is an object with Config, train, DEFAULT_ENV
     "svg0": "pgcourse.algos.svg:svg0",
