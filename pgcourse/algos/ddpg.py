@@ -26,7 +26,7 @@ episode so, after 200 steps) is not the end of the MDP, and Q'(s', .) is still t
 
 The defaults are tuned for Pendulum-v1 to learn in few environment steps and few seconds: small
 networks (64-64), a short random warm-up (1,000 steps), a large step size for the critic; see
-``benchmarks/vs_sb3_pendulum.py`` for the comparison with Stable-Baselines3.
+``benchmarks/vs_sb3_ddpg.py`` for the comparison with Stable-Baselines3.
 """
 
 import contextlib

@@ -1,6 +1,6 @@
 """Time to a mean evaluation return of -200 on Pendulum-v1: pgcourse DDPG against Stable-Baselines3.
 
-    python benchmarks/vs_sb3_pendulum.py [--seeds 0 1 2] [--algos pgcourse-ddpg sb3-td3 sb3-ddpg]
+    python benchmarks/vs_sb3_ddpg.py [--seeds 0 1 2] [--algos pgcourse-ddpg sb3-td3 sb3-ddpg]
 
 Every run is evaluated the same way, every 1,000 environment steps: the mean return of 20
 fresh episodes of the deterministic policy each time (:class:`pgcourse.history.PolicyEvaluation`);
