@@ -25,24 +25,23 @@ class UsageError(Exception):
     """A mistake in the command line; the message says what to do instead."""
 
 
-def positive_int(text: str) -> int:
+def _positive(convert, kind, text):
+    """``convert(text)``, which must be a number above 0; a mistake is argparse's one-line error."""
     try:
-        value = int(text)
+        value = convert(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}") from None
     if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {value}")
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {value:g}")
     return value
+
+
+def positive_int(text: str) -> int:
+    return _positive(int, "a whole number", text)
 
 
 def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
-    return value
+    return _positive(float, "a number", text)
 
 
 def known_algorithms() -> tuple[str, ...]:
