@@ -14,7 +14,7 @@ class                           pi_theta(a | s)
 ``LinearGaussian``              a ~ N(theta^T x(s), sigma^2 I), sigma fixed
 ``CategoricalMLP``              softmax of the logits of a multilayer perceptron
 ``GaussianMLP``                 N(mu_theta(s), diag(sigma^2)), log sigma learned, state-free
-``DeterministicMLP``            a = action_scale * tanh(mlp(s))
+``DeterministicMLP``            a = offset + scale * tanh(mlp(s)), within the action box
 ==============================  =========================================================
 """
 
@@ -156,15 +156,23 @@ class GaussianMLP(nn.Module):
 
 
 class DeterministicMLP(nn.Module):
-    """a = mu_theta(s) = action_scale * tanh(mlp_theta(s)), for deterministic policy gradients."""
+    """a = mu_theta(s) = action_offset + action_scale * tanh(mlp_theta(s)), for deterministic
+    policy gradients.
 
-    def __init__(self, obs_dim, act_dim, hidden=(64, 64), action_scale=1.0, activation=nn.ReLU):
+    With ``action_scale = (high - low) / 2`` and ``action_offset = (high + low) / 2`` (scalars or
+    one entry per action dimension) the actions span the box [low, high] exactly.
+    """
+
+    def __init__(self, obs_dim, act_dim, hidden=(64, 64), action_scale=1.0, activation=nn.ReLU,
+                 action_offset=0.0):
         super().__init__()
         self.net = mlp([obs_dim, *hidden, act_dim], activation, output_activation=nn.Tanh)
-        self.action_scale = action_scale
+        # buffers, not parameters: they follow .double() and deepcopy but get no gradient
+        self.register_buffer("action_scale", torch.as_tensor(action_scale, dtype=torch.float32))
+        self.register_buffer("action_offset", torch.as_tensor(action_offset, dtype=torch.float32))
 
     def forward(self, obs):
-        return self.action_scale * self.net(_as_tensor(obs))
+        return self.action_offset + self.action_scale * self.net(_as_tensor(obs))
 
     mode = forward
 

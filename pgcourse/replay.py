@@ -13,10 +13,16 @@ Two things the buffer keeps that a learner needs:
   truncated after 200 steps: treating that as termination teaches the critic a cliff that is
   not there).
 * ``episode`` and ``t`` (which episode a transition belongs to and at which step), so that
-  :meth:`ReplayBuffer.episodes` returns whole trajectories in order.  With the actions as the
-  policy drew them (before the environment clips them), that is what SVG(inf) needs to infer the
-  noise of the real trajectory: the policy noise z_t = (a_t - mu_theta(s_t)) / sigma and the
-  dynamics noise zeta_t = s_{t+1} - f(s_t, a_t).
+  :meth:`ReplayBuffer.episodes` returns whole trajectories in order.
+
+Two actions are kept.  ``actions`` is the action the environment executed (clipped to the action
+space), which is what DDPG's critic Q(s, a) is trained on, as in Lillicrap et al. (2016), SB3,
+CleanRL and Spinning Up.  ``drawn_actions`` is the action as the behaviour policy drew it, before
+the clip, with its log-density ``log_probs`` under that policy: the stochastic value gradients
+infer the policy noise of the real action from it, eta = (a - mu_theta(s)) / sigma, and SVG(1)
+weights a transition by pi_theta(a|s) / beta(a|s), the current policy's density over the
+behaviour's.  (For the SVGs the clip is part of the environment; the two actions differ only when
+mu_theta(s) + noise leaves the action space.)
 """
 
 import dataclasses
@@ -25,7 +31,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "t")
+FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "t",
+          "drawn_actions", "log_probs")
 
 
 @dataclasses.dataclass
@@ -40,6 +47,10 @@ class Transitions:
     truncated: torch.Tensor
     episode: torch.Tensor
     t: torch.Tensor
+    drawn_actions: torch.Tensor
+    """The behaviour's action before the environment clipped it."""
+    log_probs: torch.Tensor
+    """log beta(drawn action | s), the behaviour policy's log-density of it."""
 
 
 class ReplayBuffer:
@@ -47,14 +58,16 @@ class ReplayBuffer:
     generator (the same seed and the same additions give the same minibatches).
 
     >>> buffer = ReplayBuffer(obs_dim=3, act_dim=1, capacity=100_000, seed=0)
-    >>> buffer.add(obs, action, reward, next_obs, terminated, truncated, episode, t)
+    >>> buffer.add(obs, action, reward, next_obs, terminated, truncated, episode, t,
+    ...            drawn_action, log_prob)
     >>> batch = buffer.sample(256)             # Transitions of shape (256, ...)
     """
 
     def __init__(self, obs_dim, act_dim, capacity, seed=None):
         self.capacity = int(capacity)
         self.rng = np.random.default_rng(seed)
-        shapes = {"obs": (obs_dim,), "actions": (act_dim,), "next_obs": (obs_dim,)}
+        shapes = {"obs": (obs_dim,), "actions": (act_dim,), "next_obs": (obs_dim,),
+                  "drawn_actions": (act_dim,)}
         dtypes = {"terminated": bool, "truncated": bool, "episode": np.int64, "t": np.int64}
         self.data = {k: np.zeros((self.capacity, *shapes.get(k, ())), dtype=dtypes.get(k, np.float32))
                      for k in FIELDS}
@@ -64,9 +77,12 @@ class ReplayBuffer:
     def __len__(self):
         return self.size
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated, episode=0, t=0):
-        """Store one transition (overwriting the oldest once the buffer is full)."""
-        values = (obs, action, reward, next_obs, terminated, truncated, episode, t)
+    def add(self, obs, action, reward, next_obs, terminated, truncated, episode=0, t=0,
+            drawn_action=None, log_prob=0.0):
+        """Store one transition (overwriting the oldest once the buffer is full); the drawn action
+        is ``action`` unless given."""
+        drawn_action = action if drawn_action is None else drawn_action
+        values = (obs, action, reward, next_obs, terminated, truncated, episode, t, drawn_action, log_prob)
         for key, value in zip(FIELDS, values):
             self.data[key][self.next] = value
         self.next = (self.next + 1) % self.capacity
@@ -100,12 +116,8 @@ class ReplayBuffer:
 
 
 def gaussian_noise(sigma, action_space, rng):
-    """The exploration-noise hook of DDPG: a -> a + sigma * (high - low) / 2 * N(0, I).
-
-    ``rng`` is a numpy Generator, so the noise is part of the seeded run.  (Lillicrap et al. used
-    an Ornstein-Uhlenbeck process; uncorrelated Gaussian noise works as well and is simpler,
-    as Fujimoto et al. 2018 found.)
-    """
+    """An exploration-noise hook: a -> a + sigma * (high - low) / 2 * N(0, I), with ``rng`` a
+    seeded numpy Generator."""
     scale = sigma * (action_space.high - action_space.low) / 2.0
 
     def noise(action):
@@ -117,11 +129,13 @@ def gaussian_noise(sigma, action_space, rng):
 class StepCollector:
     """Steps one environment a transition at a time and stores every transition in ``buffer``.
 
-    ``step(policy, noise=None)`` acts with ``noise(policy(s))`` (the exploration hook; the
-    action is then clipped to the action space for the environment, but stored as drawn);
-    ``step(None)`` takes a uniformly random action from the action space's seeded generator (the
-    warm-up).  Episodes restart by themselves; ``episode_returns`` lists the returns of the
-    episodes that have finished and ``total_steps`` counts every transition.
+    ``step(behaviour)`` calls ``behaviour(s)`` (a float32 tensor of shape (obs_dim,), under
+    ``torch.no_grad()``), which returns the drawn action, or ``(action, log_prob)`` with its
+    log-density under the behaviour policy; the environment executes the action clipped to the
+    action space, and both actions are stored.  ``step(None)`` takes a uniformly random action
+    from the action space's seeded generator (the warm-up), whose log-density is
+    -sum log(high - low).  Episodes restart by themselves; ``episode_returns`` lists the returns
+    of the episodes that have finished and ``total_steps`` counts every transition.
     """
 
     def __init__(self, env, buffer, seed=None):
@@ -135,19 +149,27 @@ class StepCollector:
         self._return = 0.0
         self.episode_returns = []
 
-    def step(self, policy, noise=None):
-        """Take one step; return ``(obs, action, reward, next_obs, terminated, truncated)``."""
-        if policy is None:
-            action = self.env.action_space.sample()
-        else:
-            with torch.no_grad():
-                action = policy(torch.as_tensor(self.obs, dtype=torch.float32)).numpy()
-            if noise is not None:
-                action = noise(action)
+    def _act(self, behaviour, noise):
         space = self.env.action_space
-        env_action = np.clip(action, space.low, space.high) if isinstance(space, gym.spaces.Box) else action
-        next_obs, reward, terminated, truncated, _ = self.env.step(env_action)
-        self.buffer.add(self.obs, action, reward, next_obs, terminated, truncated, self.episode, self.t)
+        if behaviour is None:
+            return space.sample(), -float(np.log(space.high - space.low).sum())
+        with torch.no_grad():
+            drawn = behaviour(torch.as_tensor(self.obs, dtype=torch.float32))
+        drawn, log_prob = drawn if isinstance(drawn, tuple) else (drawn, 0.0)
+        drawn = drawn.numpy()
+        return (drawn if noise is None else noise(drawn)), float(log_prob)
+
+    def step(self, behaviour=None, noise=None):
+        """Take one step; return ``(obs, action, reward, next_obs, terminated, truncated)`` with the
+        executed action.  ``noise`` (optional) maps the behaviour's numpy action to the drawn one,
+        e.g. :func:`gaussian_noise` on a deterministic policy (the log-density is then not known
+        and stored as 0)."""
+        drawn, log_prob = self._act(behaviour, noise)
+        space = self.env.action_space
+        action = np.clip(drawn, space.low, space.high) if isinstance(space, gym.spaces.Box) else drawn
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        self.buffer.add(self.obs, action, reward, next_obs, terminated, truncated, self.episode, self.t,
+                        drawn, log_prob)
         transition = (self.obs, action, reward, next_obs, terminated, truncated)
         self.total_steps += 1
         self.t += 1

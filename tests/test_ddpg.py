@@ -10,7 +10,8 @@ import torch
 import pgcourse  # noqa: F401
 from pgcourse.algos import ddpg
 from pgcourse.policies import DeterministicMLP, QMLP, polyak_update
-from pgcourse.replay import ReplayBuffer, StepCollector, gaussian_noise
+from pgcourse.algos.offpolicy import GaussianBehaviour, OffPolicyConfig, OffPolicyRun
+from pgcourse.replay import ReplayBuffer, StepCollector
 from pgcourse.rollout import evaluate
 
 
@@ -37,14 +38,14 @@ def test_buffer_is_a_ring():
     assert set(buffer.sample(500).rewards.tolist()) == set(range(20, 30))
 
 
-def test_collector_stores_whole_episodes_with_unclipped_actions():
+def test_collector_stores_whole_episodes_with_executed_and_drawn_actions():
     env = gym.make("pgcourse/PointMass-v0")
     buffer = ReplayBuffer(2, 1, 1000, seed=0)
     collector = StepCollector(env, buffer, seed=0)
-    policy = lambda obs: torch.full((1,), 0.9)  # noqa: E731
-    noise = gaussian_noise(1.0, env.action_space, np.random.default_rng(0))
+    generator = torch.Generator().manual_seed(0)
+    behaviour = GaussianBehaviour(lambda obs: torch.full((1,), 0.9), 1.0, generator)
     for _ in range(250):
-        collector.step(policy, noise)
+        collector.step(behaviour)
     assert len(collector.episode_returns) == 2
     episodes = buffer.episodes(5)
     assert len(episodes) == 2 and all(len(e.t) == 100 for e in episodes)
@@ -52,7 +53,11 @@ def test_collector_stores_whole_episodes_with_unclipped_actions():
     assert torch.equal(first.t, torch.arange(100))
     assert torch.equal(first.obs[1:], first.next_obs[:-1])  # consecutive, in time order
     assert first.truncated[-1] == 1 and first.truncated[:-1].sum() == 0 and first.terminated.sum() == 0
-    assert first.actions.max() > 1.0  # stored as drawn: the environment clipped them, not the buffer
+    low, high = env.action_space.low[0], env.action_space.high[0]
+    assert first.drawn_actions.max() > high and first.drawn_actions.min() < low  # as drawn
+    assert torch.equal(first.actions, first.drawn_actions.clamp(low, high))  # as executed
+    expected = torch.distributions.Normal(0.9, 1.0).log_prob(first.drawn_actions).sum(-1)
+    assert torch.allclose(first.log_probs, expected)  # the behaviour's log-density of the drawn action
 
 
 def test_warmup_actions_are_seeded():
@@ -64,6 +69,47 @@ def test_warmup_actions_are_seeded():
 
     assert np.array_equal(warmup(4), warmup(4))
     assert not np.array_equal(warmup(4), warmup(5))
+
+
+def test_warmup_stores_the_uniform_log_density():
+    env = gym.make("Pendulum-v1")  # actions in [-2, 2]: density 1/4
+    buffer = ReplayBuffer(3, 1, 100, seed=0)
+    collector = StepCollector(env, buffer, seed=0)
+    collector.step(None)
+    assert np.isclose(buffer.data["log_probs"][0], -np.log(4.0))
+    assert np.array_equal(buffer.data["actions"][0], buffer.data["drawn_actions"][0])
+
+
+class _AsymmetricBox(gym.Env):
+    """A one-step environment whose two action dimensions have different, asymmetric bounds."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    action_space = gym.spaces.Box(np.array([-1.0, 0.0], np.float32), np.array([1.0, 4.0], np.float32))
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(3, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(3, np.float32), 0.0, True, False, {}
+
+
+gym.register("test/AsymmetricBox-v0", entry_point=_AsymmetricBox)
+
+
+def test_actor_spans_an_asymmetric_action_box_per_dimension():
+    """scale = (high - low) / 2 and offset = (high + low) / 2 for each dimension: a saturated actor
+    reaches exactly low and high (a scale of high[0] for every dimension would not)."""
+    config = OffPolicyConfig(total_steps=1, progress=False)
+    with OffPolicyRun("test", "test/AsymmetricBox-v0", config, seed=0) as run:
+        actor = run.make_actor((4,))
+    last = actor.net[-2]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(50.0)
+        assert np.allclose(actor(torch.zeros(3)).numpy(), [1.0, 4.0])
+        last.bias.fill_(-50.0)
+        assert np.allclose(actor(torch.zeros(3)).numpy(), [-1.0, 0.0])
 
 
 def _nets(seed=0):

@@ -23,18 +23,10 @@ thread count and the generator's state are what they were before, and the enviro
 closed. The caller's random streams are never touched: two runs with the same seed give the same
 history whatever ran before them.
 
-An off-policy algorithm steps one transition at a time in the same skeleton::
-
-    with Run("ddpg", env_id, config, seed, num_envs=1) as run:
-        ...
-        while not run.done():
-            step = run.collector.segment(explorer, 1)     # (1, N) arrays, next_obs included
-            buffer.add(step)
-            if run.steps >= config.learning_starts:
-                losses = update(buffer.sample(config.batch_size))
-            if run.steps % config.log_every == 0:         # rows as often as the loop likes;
-                run.log({...}, actor)                      # evaluations follow the step count
-        return actor, run.table()
+The off-policy algorithms (DDPG, SVG) use a subclass, :class:`pgcourse.algos.offpolicy.OffPolicyRun`,
+which steps one environment a transition at a time into a replay buffer, and the loop
+:func:`pgcourse.algos.offpolicy.replay_loop` that calls the algorithm's ``update(batch)`` after
+every step.
 
 Evaluations happen inside :meth:`Run.log`, when the step count has passed the next multiple of
 ``eval_every_steps`` (see :class:`pgcourse.history.History`), so ``log`` must be called at least
@@ -102,9 +94,7 @@ class Run:
         self._stack = contextlib.ExitStack()
         try:
             self._stack.enter_context(torch_scope(self.seed))
-            self.envs = make_vec_env(self.env_id, self.num_envs)
-            self._stack.callback(self.envs.close)
-            self.collector = Collector(self.envs, seed=self.seed)
+            self.open_environments(self._stack)
             config = self.config
             evaluator = None
             if config.eval_every_steps:
@@ -122,6 +112,13 @@ class Run:
 
     def __exit__(self, *exc):
         self._stack.close()
+
+    def open_environments(self, stack):
+        """Make ``envs`` (N copies of ``env_id``) and their ``collector``; ``stack`` closes them.
+        (:class:`pgcourse.algos.offpolicy.OffPolicyRun` makes one env and a replay buffer instead.)"""
+        self.envs = make_vec_env(self.env_id, self.num_envs)
+        stack.callback(self.envs.close)
+        self.collector = Collector(self.envs, seed=self.seed)
 
     @property
     def steps(self):

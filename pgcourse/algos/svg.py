@@ -44,14 +44,12 @@ import dataclasses
 from collections.abc import Callable
 from types import SimpleNamespace
 
-import numpy as np
 import torch
 
 from pgcourse.algos import ddpg
-from pgcourse.algos.ddpg import off_policy_run
+from pgcourse.algos.offpolicy import GaussianBehaviour, OffPolicyRun, replay_loop
 from pgcourse.algos.run import RunConfig
-from pgcourse.policies import DeterministicMLP, QMLP, ValueMLP, mlp, polyak_update
-from pgcourse.replay import ReplayBuffer, StepCollector
+from pgcourse.policies import QMLP, ValueMLP, mlp, polyak_update
 
 
 def reparameterized_action(mean_fn, obs, sigma, z):
@@ -137,41 +135,19 @@ class Config(RunConfig):
     """Polyak rate of the target networks."""
     hidden: tuple = (64, 64)
     """Hidden layer widths of every network."""
-    steps_per_iteration: int = 1_000
+    log_every_steps: int = 1_000
     """Environment steps per row of the history."""
 
 
 def _train_replay(name, env_id, config, seed, one_update):
     """The loop SVG(0) and SVG(1) share: one environment step, then ``one_update(batch)``."""
-    with off_policy_run(name, env_id, config, seed) as (env, history):
-        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        scale = float(env.action_space.high[0])
-        mean = DeterministicMLP(obs_dim, act_dim, config.hidden, action_scale=scale)
-        sigma = config.sigma * scale
+    with OffPolicyRun(name, env_id, config, seed) as run:
+        mean = run.make_actor(config.hidden)
+        sigma = config.sigma * run.action_scale
         state = SimpleNamespace(mean=mean, target_mean=copy.deepcopy(mean), sigma=sigma,
                                 mean_opt=torch.optim.Adam(mean.parameters(), lr=config.actor_lr),
-                                obs_dim=obs_dim, act_dim=act_dim)
-        update = one_update(state, config)
-        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, seed=seed)
-        collector = StepCollector(env, buffer, seed=seed)
-        rng = np.random.default_rng(seed + 1)
-        noise = lambda a: a + sigma * rng.standard_normal(a.shape)  # noqa: E731  the policy's own z
-
-        while not history.done(collector.total_steps):
-            finished = len(collector.episode_returns)
-            losses = []
-            for _ in range(config.steps_per_iteration):
-                warm = collector.total_steps < config.warmup_steps
-                collector.step(None if warm else mean, noise)
-                if collector.total_steps >= config.warmup_steps:
-                    losses.append(update(buffer.sample(config.batch_size)))
-            new = collector.episode_returns[finished:]
-            row = {"step": collector.total_steps, "mean_return": float(np.mean(new)) if new else np.nan,
-                   "episodes": len(new)}
-            if losses:
-                row.update({k: float(np.mean([loss[k] for loss in losses])) for k in losses[0]})
-            history.log(row, learner=mean)
-        return mean, history.table()
+                                obs_dim=run.obs_dim, act_dim=run.act_dim)
+        return replay_loop(run, GaussianBehaviour(mean, sigma, run.generator), one_update(state, config), mean)
 
 
 def _svg0_update(state, config):
@@ -266,28 +242,19 @@ def train_svginf(env_id, config=InfConfig(), seed=0):
     ``model_return`` (the mean replayed return at the last update), ``episodes``, ``wall_time`` and
     ``eval_return`` when an evaluation was due.
     """
-    with off_policy_run("svginf", env_id, config, seed) as (env, history):
-        model_step = config.model or getattr(env.unwrapped, "model_step", None)
+    with OffPolicyRun("svginf", env_id, config, seed) as run:
+        model_step = config.model or getattr(run.env.unwrapped, "model_step", None)
         if model_step is None:
             raise ValueError(f"{env_id} has no differentiable model_step; SVG(inf) needs one")
-        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        scale = float(env.action_space.high[0])
-        mean = DeterministicMLP(obs_dim, act_dim, config.hidden, action_scale=scale)
-        sigma = config.sigma * scale
+        mean = run.make_actor(config.hidden)
+        sigma = config.sigma * run.action_scale
         opt = torch.optim.Adam(mean.parameters(), lr=config.lr)
-        capacity = config.episodes_per_iteration * (env.spec.max_episode_steps or 1000)
-        buffer = ReplayBuffer(obs_dim, act_dim, capacity, seed=seed)
-        collector = StepCollector(env, buffer, seed=seed)
-        rng = np.random.default_rng(seed + 1)
-        noise = lambda a: a + sigma * rng.standard_normal(a.shape)  # noqa: E731
+        behaviour = GaussianBehaviour(mean, sigma, run.generator)
 
-        while not history.done(collector.total_steps):
-            finished = len(collector.episode_returns)
-            while len(collector.episode_returns) < finished + config.episodes_per_iteration:
-                collector.step(mean, noise)
-            episodes = buffer.episodes(config.episodes_per_iteration)
+        while not run.done():
+            episodes = run.collect_episodes(config.episodes_per_iteration, behaviour)
             obs = torch.stack([e.obs for e in episodes], 1)  # (T, E, obs_dim), all of one length
-            actions = torch.stack([e.actions for e in episodes], 1)
+            actions = torch.stack([e.drawn_actions for e in episodes], 1)
             next_obs = torch.stack([e.next_obs for e in episodes], 1)
             z = infer_policy_noise(mean, obs, actions, sigma)
             with torch.no_grad():
@@ -297,10 +264,8 @@ def train_svginf(env_id, config=InfConfig(), seed=0):
                 opt.zero_grad()
                 (-model_return).backward()
                 opt.step()
-            new = collector.episode_returns[finished:]
-            history.log({"step": collector.total_steps, "mean_return": float(np.mean(new)),
-                         "model_return": model_return.item(), "episodes": len(new)}, learner=mean)
-        return mean, history.table()
+            run.log({"model_return": model_return.item()}, mean)
+        return mean, run.table()
 
 
 svg0 = SimpleNamespace(Config=Config, train=train_svg0, DEFAULT_ENV="Pendulum-v1")
