@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch.func import functional_call
 
+from pgcourse.algos.onpolicy import minibatches
 from pgcourse.policies import ValueMLP
 from pgcourse.score import optimal_constant_baseline  # the one implementation (Chapters 2 and 4)
 from pgcourse.score import per_sample_scores
@@ -92,19 +93,24 @@ def time_baseline(returns, episode_ends):
 class ValueBaseline:
     """b(s) = V_phi(s), a :class:`pgcourse.policies.ValueMLP` fitted by regression on returns.
 
-    ``fit(obs, targets)`` runs ``epochs`` passes of minibatch Adam on the mean squared error
-    (1/N) sum_t (V_phi(s_t) - G_t)^2; calling the baseline on observations returns V_phi(s) as a
-    numpy array (no gradient), or a tensor if given a tensor.
+    The critic of the methods that fit it on its own, after the policy step (Chapter 4's
+    Algorithm 5, :mod:`pgcourse.algos.vpg`, :mod:`pgcourse.algos.trpo`); A2C and PPO train the
+    same network (``Run.make_critic``) in one loss with the actor instead.  ``fit(obs, targets)``
+    runs ``epochs`` passes of minibatch Adam (:func:`pgcourse.algos.onpolicy.minibatches`) on the
+    mean squared error (1/N) sum_t (V_phi(s_t) - R_hat_t)^2; calling the baseline on observations
+    returns V_phi(s) as a numpy array (no gradient), or a tensor if given a tensor.
     """
 
     def __init__(self, obs_dim, hidden=(64, 64), lr=1e-3, epochs=5, minibatch_size=256, seed=0):
-        with torch.random.fork_rng():  # the initial phi depends on the seed alone
+        # The initial phi depends on ``seed`` alone, not on what was drawn before: Chapter 4 fits
+        # baselines outside a training run, and inside one the policy's draws do not move it.
+        with torch.random.fork_rng():
             torch.manual_seed(seed)
             self.net = ValueMLP(obs_dim, hidden)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr)
         self.epochs = epochs
         self.minibatch_size = minibatch_size
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator().manual_seed(seed)  # the minibatch order
 
     def __call__(self, obs):
         with torch.no_grad():
@@ -115,18 +121,15 @@ class ValueBaseline:
         """Regress V_phi(s_t) on ``targets`` (e.g. G_t); returns the last epoch's mean loss."""
         obs = torch.as_tensor(_numpy(obs), dtype=torch.float32)
         targets = torch.as_tensor(_numpy(targets), dtype=torch.float32)
-        n = len(obs)
         for _ in range(self.epochs):
-            order = torch.randperm(n, generator=self.generator)
             total = 0.0
-            for start in range(0, n, self.minibatch_size):
-                idx = order[start : start + self.minibatch_size]
+            for idx in minibatches(len(obs), self.minibatch_size, self.generator):
                 loss = (self.net(obs[idx]) - targets[idx]).pow(2).mean()
                 self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()
                 total += loss.item() * len(idx)
-        return total / n
+        return total / len(obs)
 
 
 def step_scores(policy, obs, actions):

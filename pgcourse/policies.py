@@ -115,10 +115,6 @@ class CategoricalMLP(nn.Module):
         action = (log_pi + gumbel).argmax(-1)
         return action, log_pi.gather(-1, action.unsqueeze(-1)).squeeze(-1)
 
-    def mode(self, obs):
-        """The most probable action, for deterministic evaluation."""
-        return self.logits(_as_tensor(obs)).argmax(-1)
-
 
 class GaussianMLP(nn.Module):
     """pi_theta(. | s) = N(mu_theta(s), diag(sigma^2)) with a learned, state-independent log sigma.
@@ -150,10 +146,6 @@ class GaussianMLP(nn.Module):
         log_prob = -(0.5 * z.pow(2) + self.log_std + 0.5 * math.log(2 * math.pi)).sum(-1)
         return action, log_prob
 
-    def mode(self, obs):
-        """The mean action, for deterministic evaluation."""
-        return self.mean(_as_tensor(obs))
-
 
 class DeterministicMLP(nn.Module):
     """a = mu_theta(s) = action_scale * tanh(mlp_theta(s)), for deterministic policy gradients."""
@@ -166,8 +158,6 @@ class DeterministicMLP(nn.Module):
     def forward(self, obs):
         return self.action_scale * self.net(_as_tensor(obs))
 
-    mode = forward
-
 
 class ValueMLP(nn.Module):
     """V_phi(s): a multilayer perceptron with one output, returned with shape (...,)."""
@@ -178,6 +168,32 @@ class ValueMLP(nn.Module):
 
     def forward(self, obs):
         return self.net(_as_tensor(obs)).squeeze(-1)
+
+
+def _with_parameters(dist, fn):
+    """The same kind of distribution as ``dist`` with ``fn`` applied to each of its parameter
+    tensors: categorical, Bernoulli, normal, and independent (diagonal) normal, the distributions
+    the policies above return."""
+    if isinstance(dist, Independent):
+        return Independent(_with_parameters(dist.base_dist, fn), dist.reinterpreted_batch_ndims, **_NO_CHECKS)
+    if isinstance(dist, Normal):
+        return Normal(fn(dist.loc), fn(dist.scale), **_NO_CHECKS)
+    if isinstance(dist, Categorical):
+        return Categorical(logits=fn(dist.logits), **_NO_CHECKS)
+    if isinstance(dist, Bernoulli):
+        return Bernoulli(logits=fn(dist.logits), **_NO_CHECKS)
+    raise TypeError(f"not a distribution of pgcourse.policies: {type(dist).__name__}")
+
+
+def detached(dist):
+    """A copy of the distribution ``dist`` whose parameters are constants: pi_theta_old, for a
+    KL divergence or a ratio whose gradient must reach only the new policy (Chapter 8)."""
+    return _with_parameters(dist, torch.Tensor.detach)
+
+
+def select(dist, idx):
+    """The distributions of the states ``idx`` of a batched ``dist`` (a minibatch of pi_old)."""
+    return _with_parameters(dist, lambda param: param[idx])
 
 
 def make_policy(observation_space, action_space, hidden=(64, 64), **kwargs):

@@ -62,7 +62,28 @@ class Batch:
     @property
     def num_steps(self):
         """The number of transitions in the batch."""
-        return self.rewards.size
+        return math.prod(self.rewards.shape)
+
+    def flatten(self):
+        """The same transitions with the (T, N) axes of every array merged into one axis of T*N
+        steps, in the order of ``reshape`` (time-major: step t of env i is row t*N + i); a (T,)
+        batch is returned unchanged.  For numpy and torch batches alike (see :meth:`to_torch`).
+
+        The flat batch is what minibatches index and what a loss over all steps averages; the
+        estimators of :mod:`pgcourse.returns` need the (T, N) batch, where time runs down the
+        first axis.
+        """
+        lead = self.rewards.shape
+        n = self.num_steps
+
+        def merge(x):
+            if x is None or not hasattr(x, "shape"):
+                return x
+            return x.reshape(n, *x.shape[len(lead):])
+
+        return dataclasses.replace(
+            self, **{f.name: merge(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        )
 
     def to_torch(self):
         """The same batch with every array as a torch tensor (float32 for floating-point data)."""

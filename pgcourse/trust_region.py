@@ -16,8 +16,10 @@ quadratic model only approximates.
 """
 
 import torch
-from torch.distributions import Bernoulli, Categorical, Independent, Normal, kl_divergence
+from torch.distributions import kl_divergence
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+from pgcourse.policies import detached  # pi_theta_old; the one implementation is in policies
 
 __all__ = [
     "flat_params",
@@ -54,23 +56,6 @@ def flat_grad(y, params, create_graph=False):
     return torch.cat([
         (torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in zip(grads, params)
     ])
-
-
-def detached(dist):
-    """A copy of the distribution ``dist`` whose parameters are constants (pi_theta_old).
-
-    Handles the distributions the policies of :mod:`pgcourse.policies` return: categorical,
-    Bernoulli, normal and independent (diagonal) normal.
-    """
-    if isinstance(dist, Independent):
-        return Independent(detached(dist.base_dist), dist.reinterpreted_batch_ndims)
-    if isinstance(dist, Normal):
-        return Normal(dist.loc.detach(), dist.scale.detach())
-    if isinstance(dist, Categorical):
-        return Categorical(logits=dist.logits.detach())
-    if isinstance(dist, Bernoulli):
-        return Bernoulli(logits=dist.logits.detach())
-    raise TypeError(f"no detached copy for {type(dist).__name__}")
 
 
 def mean_kl(old_dist, policy, obs):

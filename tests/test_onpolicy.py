@@ -1,10 +1,12 @@
-"""pgcourse.algos.onpolicy: explained variance, minibatch indices, the approximate KL, flat batches."""
+"""pgcourse.algos.onpolicy: explained variance, minibatch indices, the approximate KL; Batch.flatten."""
+
+import dataclasses
 
 import numpy as np
 import torch
 from torch.distributions import Categorical, kl_divergence
 
-from pgcourse.algos.onpolicy import approx_kl, explained_variance, flat_batch, minibatches
+from pgcourse.algos.onpolicy import approx_kl, explained_variance, minibatches
 from pgcourse.rollout import Collector, make_vec_env
 
 
@@ -42,21 +44,31 @@ def test_approx_kl_estimates_the_kl_of_old_to_new():
     assert approx_kl(old.log_prob(liked), new.log_prob(liked)) > 0
 
 
-def test_flat_batch_keeps_each_step_with_its_own_observation_action_and_log_prob():
-    from pgcourse.policies import CategoricalMLP
+def test_flatten_keeps_each_step_with_every_field_of_that_step():
+    from pgcourse.policies import CategoricalMLP, ValueMLP
 
     torch.manual_seed(0)
     envs = make_vec_env("CartPole-v1", 3)
-    policy = CategoricalMLP(4, 2, hidden=(8,))
-    batch = Collector(envs, seed=0).segment(policy, 5).to_torch()
+    policy, critic = CategoricalMLP(4, 2, hidden=(8,)), ValueMLP(4, hidden=(8,))
+    # 40 steps of a random policy end episodes, so terminated and next_values vary within a column
+    batch = Collector(envs, seed=0).segment(policy, 40, value_fn=critic)
     envs.close()
-    flat = flat_batch(batch)
-    assert flat.obs.shape == (15, 4) and flat.actions.shape == flat.rewards.shape == flat.log_probs.shape == (15,)
-    # step t of environment i is row t * N + i, with every field of that step
-    for t in range(5):
-        for i in range(3):
-            row = t * 3 + i
-            torch.testing.assert_close(flat.obs[row], batch.obs[t, i])
-            assert flat.actions[row] == batch.actions[t, i] and flat.log_probs[row] == batch.log_probs[t, i]
+    assert batch.terminated.any()
+    fields = ("obs", "actions", "rewards", "terminated", "truncated", "log_probs", "next_obs", "values", "next_values")
+    for data in (batch, batch.to_torch()):
+        flat = data.flatten()
+        assert flat.num_steps == data.num_steps == 120
+        assert flat.episode_returns == data.episode_returns and flat.episode_lengths == data.episode_lengths
+        for name in fields:
+            column, rows = getattr(data, name), getattr(flat, name)
+            assert rows.shape == (120, *column.shape[2:]), name
+            # step t of environment i is row t * N + i, in every field
+            for t in (0, 7, 39):
+                for i in range(3):
+                    assert (rows[t * 3 + i] == column[t, i]).all(), (name, t, i)
+        assert (flat.episode_ends == data.episode_ends.reshape(-1)).all()
     with torch.no_grad():  # so the log-probabilities are still those of the flat observations
+        flat = batch.to_torch().flatten()
         torch.testing.assert_close(policy(flat.obs).log_prob(flat.actions), flat.log_probs)
+    stream = dataclasses.replace(batch.flatten())  # a (T,) batch is already flat
+    assert all((getattr(stream.flatten(), name) == getattr(stream, name)).all() for name in fields)

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from pgcourse import algos
+from pgcourse import algos, policies, trust_region
 from pgcourse.algos import onpolicy, ppo, trpo
+from pgcourse.algos import run as run_module
 
 
 def test_clipped_surrogate_matches_a_hand_computation():
@@ -63,7 +64,8 @@ def test_clip_fraction_and_approx_kl():
 def test_the_shared_pieces_are_those_of_onpolicy():
     assert ppo.approx_kl is onpolicy.approx_kl and ppo.minibatches is onpolicy.minibatches
     assert ppo.explained_variance is trpo.explained_variance is onpolicy.explained_variance
-    assert ppo.flat_batch is trpo.flat_batch is onpolicy.flat_batch
+    assert ppo.advantages_and_targets is trpo.advantages_and_targets is onpolicy.advantages_and_targets
+    assert ppo.detached is trpo.detached is policies.detached is trust_region.detached
 
 
 @pytest.mark.parametrize("objective", ["clip", "kl"])
@@ -150,3 +152,86 @@ def test_chapter_8_cache_is_what_its_script_gives(method):
     trust_region_curves.check(cached, method, seed=1, total_steps=3_000)
     with pytest.raises(RuntimeError, match="out of date"):
         trust_region_curves.check(cached.assign(kl=cached.kl * 1.01), method, seed=1, total_steps=3_000)
+
+
+def test_clip_active_fraction_counts_the_samples_whose_gradient_is_zero():
+    # w on both sides of [0.8, 1.2] with both signs of A: only w > 1.2 with A > 0 and w < 0.8 with
+    # A < 0 have a flat clipped term (3 of 6); |w - 1| > 0.2 counts 5 of 6; swapping the signs, 2.
+    w = torch.tensor([0.5, 1.5, 1.5, 1.5, 0.7, 1.1])
+    A = torch.tensor([1.0, 1.0, 2.0, -1.0, -1.0, -1.0])
+    old = torch.zeros(6)
+    assert ppo.clip_active_fraction(torch.log(w), old, A, 0.2).item() == pytest.approx(3 / 6)
+    assert ppo.clip_fraction(torch.log(w), old, 0.2).item() == pytest.approx(5 / 6)
+    # what "active" means: the clipped surrogate has no gradient through exactly those samples
+    log_probs = torch.log(w).requires_grad_()
+    ppo.clipped_surrogate_loss(log_probs, old, A, 0.2).backward()
+    zero_gradient = (log_probs.grad == 0).float().mean().item()
+    assert zero_gradient == pytest.approx(ppo.clip_active_fraction(torch.log(w), old, A, 0.2).item())
+
+
+def _flat_batch(seed=0, n_steps=64):
+    """A flat torch batch of CartPole with its advantages and targets, and fresh networks."""
+    config = ppo.Config(num_envs=4, n_steps=n_steps)
+    with run_module.Run("ppo", "CartPole-v1", config, seed, num_envs=config.num_envs) as run:  # seeds torch
+        policy, critic = run.make_policy(config.hidden), run.make_critic(config.hidden)
+        batch = run.collector.segment(policy, config.n_steps, value_fn=critic)
+    adv, targets = onpolicy.advantages_and_targets(batch, config.gamma, config.lam)
+    return (policy, critic, batch.flatten().to_torch(),
+            *(torch.as_tensor(x.reshape(-1), dtype=torch.float32) for x in (adv, targets)))
+
+
+def _update(config, seed=0):
+    """ppo_update on one fixed batch: the diagnostics and the actor's parameters afterwards."""
+    policy, critic, data, adv, targets = _flat_batch(seed)
+    optimizer = run_module.adam((policy, config.lr), (critic, config.lr))
+    stats = ppo.ppo_update(policy, critic, optimizer, data, adv, targets, config, 1.0, torch.Generator().manual_seed(0))
+    return stats, trust_region.flat_params(policy)
+
+
+def test_entropy_coef_adds_minus_c2_times_the_mean_entropy_to_the_loss():
+    policy, critic, data, adv, targets = _flat_batch()
+    idx = torch.arange(len(data.rewards))
+    with torch.no_grad():
+        old = policy(data.obs)
+        entropy = old.entropy().mean()
+    losses = {c2: ppo.minibatch_loss(policy, critic, data, idx, adv, targets, old, ppo.Config(entropy_coef=c2), 1.0)[0]
+              for c2 in (0.0, 0.1)}
+    assert entropy > 0.5  # a near-uniform policy over two actions: the term is not negligible
+    torch.testing.assert_close(losses[0.1] - losses[0.0], -0.1 * entropy)
+    # and it changes the update
+    _, without = _update(ppo.Config(epochs=2))
+    _, with_bonus = _update(ppo.Config(epochs=2, entropy_coef=0.1))
+    assert (without - with_bonus).abs().max() > 1e-4
+
+
+def test_target_kl_stops_the_epochs_at_the_first_minibatch_that_went_too_far():
+    config = ppo.Config(epochs=4, minibatch_size=64)  # 256 steps: 4 minibatches per epoch
+    stats, theta = _update(config)
+    assert stats["gradient_steps"] == 16
+    # the first minibatch is measured before any step (w = 1, approx KL 0), the second after one
+    stats_stopped, theta_stopped = _update(dataclasses.replace(config, target_kl=1e-6))
+    assert stats_stopped["gradient_steps"] == 1 and (theta - theta_stopped).abs().max() > 1e-4
+    # a target that is never reached changes nothing
+    stats_loose, theta_loose = _update(dataclasses.replace(config, target_kl=10.0))
+    assert stats_loose == stats and torch.equal(theta_loose, theta)
+
+
+def test_logged_diagnostics_are_means_over_the_last_epochs_minibatches(monkeypatch):
+    recorded = []
+    minibatch_loss = ppo.minibatch_loss
+
+    def recording(*args):
+        loss, stats = minibatch_loss(*args)
+        recorded.append(stats)
+        return loss, stats
+
+    monkeypatch.setattr(ppo, "minibatch_loss", recording)
+    stats, _ = _update(ppo.Config(epochs=3, minibatch_size=64))
+    assert len(recorded) == 12
+    last_epoch = recorded[-4:]
+    for key in ("policy_loss", "value_loss", "approx_kl", "clip_fraction", "clip_active_fraction"):
+        assert stats[key] == pytest.approx(np.mean([s[key] for s in last_epoch])), key
+    # the last epoch, not all of them nor the last minibatch: those differ here
+    assert stats["approx_kl"] != pytest.approx(np.mean([s["approx_kl"] for s in recorded]))
+    assert stats["clip_fraction"] != pytest.approx(recorded[-1]["clip_fraction"])
+    assert recorded[0]["approx_kl"] == pytest.approx(0.0, abs=1e-6) and stats["approx_kl"] > 0

@@ -7,6 +7,7 @@ import torch
 
 from pgcourse import algos, returns
 from pgcourse.algos import vpg
+from pgcourse.algos.onpolicy import advantages_and_targets
 from pgcourse.policies import GaussianMLP
 from pgcourse.rollout import Batch
 
@@ -28,24 +29,24 @@ def test_monte_carlo_advantages_bootstrap_after_truncation_only():
     """Algorithm 5 follows the package's rule: G_t stops after a termination, and after a
     truncation adds the discounted V(final obs) for the rewards the time limit cut off."""
     batch = _batch()
-    adv, targets = vpg.advantages_and_targets(batch, gamma=0.5, lam=None)
+    adv, targets = advantages_and_targets(batch, gamma=0.5, lam=None)
     G = np.array([1 + 0.5 + 0.25, 1 + 0.5, 1.0, 1 + 0.5 * (1 + 0.5 * 10), 1 + 0.5 * 10])
     np.testing.assert_allclose(targets, G)
     np.testing.assert_allclose(adv, G - batch.values)
     # lam = 1 (GAE) telescopes to the same Monte Carlo advantage, since next_values[t] = values[t+1]
     # inside the episodes of this batch, as for one critic
-    np.testing.assert_allclose(vpg.advantages_and_targets(batch, 0.5, lam=None)[0],
-                               vpg.advantages_and_targets(batch, 0.5, lam=1.0)[0])
+    np.testing.assert_allclose(advantages_and_targets(batch, 0.5, lam=None)[0],
+                               advantages_and_targets(batch, 0.5, lam=1.0)[0])
 
 
 def test_gae_advantages_bootstrap_after_truncation_only():
     batch = _batch()
-    adv, targets = vpg.advantages_and_targets(batch, gamma=0.5, lam=1.0)
+    adv, targets = advantages_and_targets(batch, gamma=0.5, lam=1.0)
     # lam = 1: the discounted return with V(final obs) after the truncation, minus V(s_t)
     G = np.array([1.75, 1.5, 1.0, 1 + 0.5 * (1 + 0.5 * 10), 1 + 0.5 * 10])
     np.testing.assert_allclose(targets, G)
     np.testing.assert_allclose(adv, G - batch.values)
-    adv, _ = vpg.advantages_and_targets(batch, gamma=0.5, lam=0.0)
+    adv, _ = advantages_and_targets(batch, gamma=0.5, lam=0.0)
     np.testing.assert_allclose(adv, returns.td_residuals(batch.rewards, batch.values,
                                                          batch.next_values, 0.5))
 

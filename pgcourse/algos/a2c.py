@@ -4,6 +4,9 @@ The synchronous form of the asynchronous advantage actor-critic of Mnih et al. (
 of many actor threads each applying its own gradients, N copies of the environment step in
 lockstep and their experience makes one batch for one gradient step.
 
+Book: Chapter 5, section ac-a2c (the algorithm and its run on CartPole); Chapter 6 sweeps its
+lambda (section gae-sweep).
+
 Pseudocode (one iteration is one gradient step)::
 
     initialise the actor pi_theta and the critic V_phi (two separate networks)
@@ -43,12 +46,13 @@ log-std (:func:`pgcourse.policies.make_policy`); environments are vectorised wit
 import dataclasses
 from collections.abc import Callable
 
-import numpy as np
 import torch
 
 from pgcourse import returns
-from pgcourse.algos.onpolicy import explained_variance
+from pgcourse.algos.onpolicy import advantages_and_targets, explained_variance
 from pgcourse.algos.run import Run, RunConfig, adam
+
+DEFAULT_ENV = "CartPole-v1"
 
 
 @dataclasses.dataclass
@@ -107,28 +111,26 @@ def train(env_id, config=Config(), seed=0):
     actor, before clipping), ``episodes``, ``wall_time`` (seconds of training, evaluations
     excluded), and ``eval_return`` where an evaluation was made.
     """
-    advantage_fn = config.advantage_fn or returns.gae
     with Run("a2c", env_id, config, seed, num_envs=config.num_envs) as run:
         policy = run.make_policy(config.hidden)
         critic = run.make_critic(config.hidden)
-        optimizer = adam((policy, config.lr), (critic, config.value_lr or config.lr))
+        value_lr = config.lr if config.value_lr is None else config.value_lr
+        optimizer = adam((policy, config.lr), (critic, value_lr))
         while not run.done():
+            # Collect T steps of each env; estimate A_hat_t and R_hat_t with the current critic.
             batch = run.collector.segment(policy, config.n_steps, value_fn=critic)
-            advantages = advantage_fn(
-                batch.rewards, batch.values, batch.next_values, config.gamma, config.lam,
-                episode_ends=batch.episode_ends,
-            )
-            value_targets = advantages + batch.values
+            advantages, value_targets = advantages_and_targets(batch, config.gamma, config.lam,
+                                                               config.advantage_fn)
             policy_advantages = returns.normalize(advantages) if config.normalize_advantages else advantages
 
-            t = batch.to_torch()
-            dist = policy(t.obs)
-            log_probs, entropy = dist.log_prob(t.actions), dist.entropy()
-            values = critic(t.obs)
+            # Update both networks with one step on the A2C loss.
+            data = batch.to_torch()
+            dist = policy(data.obs)
+            log_probs, entropy = dist.log_prob(data.actions), dist.entropy()
+            values = critic(data.obs)
             adv_t = torch.as_tensor(policy_advantages, dtype=torch.float32)
             targets_t = torch.as_tensor(value_targets, dtype=torch.float32)
             loss = a2c_loss(log_probs, adv_t, values, targets_t, entropy, config.value_coef, config.entropy_coef)
-
             optimizer.zero_grad()
             loss.backward()
             grad_norm = _clip(policy, config.max_grad_norm)
@@ -136,15 +138,11 @@ def train(env_id, config=Config(), seed=0):
             optimizer.step()
 
             with torch.no_grad():
-                run.log({
-                    "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
-                    "policy_loss": -(log_probs * adv_t).mean().item(),
-                    "value_loss": (values - targets_t).pow(2).mean().item(),
-                    "entropy": entropy.mean().item(),
-                    "explained_variance": explained_variance(batch.values, value_targets),
-                    "grad_norm": grad_norm,
-                    "episodes": len(batch.episode_returns),
-                }, policy)
+                run.log({"policy_loss": -(log_probs * adv_t).mean().item(),
+                         "value_loss": (values - targets_t).pow(2).mean().item(),
+                         "entropy": entropy.mean().item(),
+                         "explained_variance": explained_variance(batch.values, value_targets),
+                         "grad_norm": grad_norm}, policy, batch)
         return policy, run.table()
 
 

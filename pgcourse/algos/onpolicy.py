@@ -1,17 +1,47 @@
-"""Pieces the on-policy algorithms share (A2C, VPG, and the trust-region methods of Chapter 8).
+"""Pieces the on-policy algorithms share (VPG, A2C, and the trust-region methods of Chapter 8).
 
+Each of their ``train()`` loops is collect -> estimate -> update: the collector of
+:class:`pgcourse.algos.run.Run` gives a :class:`pgcourse.rollout.Batch`, the functions here turn
+it into advantages, targets and minibatches, and the module's own update is all that is left.
+
+- :func:`advantages_and_targets`, A_hat_t and the critic's targets R_hat_t of a batch (Monte Carlo
+  or GAE), the estimate step of every actor-critic here;
 - :func:`explained_variance`, the diagnostic of a critic (Chapter 5, "Actor-critic on CartPole");
 - :func:`minibatches`, shuffled minibatch indices over a batch, for algorithms that take several
   gradient steps on one batch of experience;
 - :func:`approx_kl`, a sample estimate of KL(pi_old || pi_theta) from log-probabilities, to watch
-  (or limit) how far one update moves the policy;
-- :func:`flat_batch`, a (T, N) batch as T*N steps, the shape minibatches index.
-"""
+  (or limit) how far one update moves the policy.
 
-import dataclasses
+A (T, N) batch becomes T*N rows for minibatches with :meth:`pgcourse.rollout.Batch.flatten`.
+"""
 
 import numpy as np
 import torch
+
+from pgcourse import returns
+
+
+def advantages_and_targets(batch, gamma, lam=None, advantage_fn=None):
+    r"""$\hat A_t$ and the value targets $\hat R_t = \hat A_t + V_\phi(s_t)$ of a batch whose
+    ``values`` and ``next_values`` are set; arrays of the shape of ``batch.rewards``.
+
+    ``lam=None``: $\hat A_t = G^\gamma_t - V_\phi(s_t)$, the discounted reward-to-go minus the
+    baseline (Chapter 4, Algorithm 5; :func:`pgcourse.returns.monte_carlo_advantages`), and the
+    targets are $G^\gamma_t$.  ``lam`` a number: GAE($\gamma$, $\lambda$) (Chapter 6, section
+    gae-definition) through ``advantage_fn`` (:func:`pgcourse.returns.gae`, or a replacement with its
+    arguments), and the targets are the $\lambda$-returns.  Either way an episode cut off by the
+    time limit bootstraps from V(final observation) while a terminated one does not
+    (``batch.next_values`` is 0 there), and no sum crosses ``batch.episode_ends``.
+
+    Book: Chapter 4, section baselines-vpg (Monte Carlo), Chapter 6, section gae-definition (GAE).
+    """
+    if lam is None:
+        A = returns.monte_carlo_advantages(batch.rewards, batch.values, batch.next_values, gamma,
+                                           batch.episode_ends)
+    else:
+        A = (advantage_fn or returns.gae)(batch.rewards, batch.values, batch.next_values, gamma, lam,
+                         episode_ends=batch.episode_ends)
+    return A, A + batch.values
 
 
 def explained_variance(values, targets):
@@ -46,12 +76,3 @@ def approx_kl(old_log_probs, log_probs):
     """
     log_w = log_probs - old_log_probs
     return (log_w.exp() - 1.0 - log_w).mean()
-
-
-def flat_batch(batch):
-    """A torch :class:`pgcourse.rollout.Batch` with the (T, N) axes of ``obs``, ``actions``,
-    ``rewards`` and ``log_probs`` merged into one axis of T*N steps (the other fields unchanged)."""
-    n = batch.rewards.numel()
-    fields = {name: getattr(batch, name).reshape(n, *getattr(batch, name).shape[2:])
-              for name in ("obs", "actions", "rewards", "log_probs")}
-    return dataclasses.replace(batch, **fields)

@@ -1,5 +1,7 @@
 r"""REINFORCE (Williams, 1992): the Monte Carlo policy gradient.
 
+Book: Chapter 3 (Algorithms 1-3) and Chapter 4 (Algorithm 4, the normalised returns).
+
 Pseudocode (batched; one iteration is one gradient step)::
 
     initialise the policy parameters theta
@@ -30,6 +32,7 @@ import torch
 from pgcourse import returns
 from pgcourse.algos.run import Run, RunConfig, adam
 
+DEFAULT_ENV = "CartPole-v1"
 ESTIMATORS = ("return", "reward_to_go", "discounted")
 
 
@@ -99,19 +102,14 @@ def train(env_id, config=Config(), seed=0):
             if config.normalize:
                 psi = returns.normalize(psi)
 
-            t = batch.to_torch()
-            dist = policy(t.obs)
-            loss = surrogate_loss(dist.log_prob(t.actions), torch.as_tensor(psi, dtype=torch.float32))
+            data = batch.to_torch()
+            dist = policy(data.obs)
+            loss = surrogate_loss(dist.log_prob(data.actions), torch.as_tensor(psi, dtype=torch.float32))
             optimizer.zero_grad()
             loss.backward()
             grad_norm = torch.nn.utils.get_total_norm([p.grad for p in policy.parameters()])
             optimizer.step()
 
-            run.log({
-                "mean_return": float(np.mean(batch.episode_returns)),
-                "loss": loss.item(),
-                "entropy": dist.entropy().mean().item(),
-                "grad_norm": grad_norm.item(),
-                "episodes": len(batch.episode_returns),
-            }, policy)
+            run.log({"loss": loss.item(), "entropy": dist.entropy().mean().item(),
+                     "grad_norm": grad_norm.item()}, policy, batch)
         return policy, run.table()

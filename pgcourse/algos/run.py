@@ -44,6 +44,7 @@ that often.
 import contextlib
 import dataclasses
 
+import numpy as np
 import torch
 
 from pgcourse.history import History, PolicyEvaluation
@@ -141,8 +142,17 @@ class Run:
         """True once ``total_steps`` steps were taken or an evaluation reached ``stop_return``."""
         return self.history.done(self.steps)
 
-    def log(self, row, policy):
-        """Record one row (``step`` is filled in) and evaluate ``policy`` when it is due."""
+    def log(self, row, policy, batch=None):
+        """Record one row (``step`` is filled in) and evaluate ``policy`` when it is due.
+
+        With the iteration's ``batch`` (a :class:`pgcourse.rollout.Batch`) the row also gets its
+        episode statistics: ``mean_return``, the mean return of the episodes that finished in
+        the batch (NaN if none did), and ``episodes``, how many there were.
+        """
+        if batch is not None:
+            finished = batch.episode_returns
+            row = {"mean_return": float(np.mean(finished)) if finished else np.nan,
+                   **row, "episodes": len(finished)}
         return self.history.log({"step": self.steps, **row}, learner=policy)
 
     def table(self):

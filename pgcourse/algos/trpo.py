@@ -1,6 +1,7 @@
 r"""Trust region policy optimisation (TRPO) with GAE advantages and a fitted value baseline.
 
-Schulman et al. (2015).  Each iteration solves, approximately,
+Schulman et al. (2015), Algorithm 1 and Appendix C.  Book: Chapter 8, sections tr-mm, tr-cg and
+tr-runs.  Each iteration solves, approximately,
 
     maximise_theta  L(theta) = mean_t w_t(theta) A_hat_t,   w_t = pi_theta(a_t|s_t) / pi_old(a_t|s_t)
     subject to      mean_t KL(pi_old(.|s_t) || pi_theta(.|s_t)) <= delta
@@ -24,19 +25,26 @@ Pseudocode (one iteration = one policy step)::
 
 As in :mod:`pgcourse.algos.vpg`, the advantages use V_phi fitted on earlier batches and the
 value function is refitted only afterwards.
+
+The line search accepts a step when the surrogate improves and the mean KL is at most delta,
+the rule of the paper's Appendix C, rather than on the ratio of the actual to the expected improvement (L(theta) - L(theta_old)) / g^T s
+that the authors' code also requires to exceed 0.1: that second guard, against a step the linear
+model mispredicts, adds a tuning constant while the KL check already keeps the step where the
+model is trusted; both numbers are logged (``improvement``, ``expected_improvement``), so the
+ratio can be read off every iteration.
 """
 
 import dataclasses
 
-import numpy as np
 import torch
 
 from pgcourse import returns
-from pgcourse.algos.onpolicy import explained_variance, flat_batch
+from pgcourse.algos.onpolicy import advantages_and_targets, explained_variance
 from pgcourse.algos.run import Run, RunConfig
 from pgcourse.baselines import ValueBaseline
-from pgcourse.trust_region import (backtracking_line_search, detached, fisher_vector_product,
-                                   flat_grad, flat_params, natural_step, set_flat_params)
+from pgcourse.policies import detached
+from pgcourse.trust_region import (backtracking_line_search, fisher_vector_product, flat_grad,
+                                   flat_params, natural_step, set_flat_params)
 
 DEFAULT_ENV = "CartPole-v1"
 
@@ -128,24 +136,19 @@ def train(env_id, config=Config(), seed=0):
         baseline = ValueBaseline(run.envs.single_observation_space.shape[0], config.hidden, lr=config.value_lr,
                                  epochs=config.value_epochs, minibatch_size=config.value_minibatch, seed=seed)
         while not run.done():
+            # Collect T steps of each env; estimate A_hat_t with V_phi fitted on earlier batches.
             batch = run.collector.segment(policy, config.n_steps, value_fn=baseline.net)
-            adv = returns.gae(batch.rewards, batch.values, batch.next_values, config.gamma, config.lam,
-                              episode_ends=batch.episode_ends)
-            targets = adv + batch.values
-            t = flat_batch(batch.to_torch())
+            adv, targets = advantages_and_targets(batch, config.gamma, config.lam)
             adv_t = torch.as_tensor(returns.normalize(adv).reshape(-1), dtype=torch.float32)
-            stats = trpo_step(policy, t.obs, t.actions, t.log_probs, adv_t, config.max_kl, config.damping,
-                              config.cg_iters, config.max_backtracks)
-            value_loss = baseline.fit(t.obs, targets.reshape(-1))  # for the next batch
+
+            # Update: one trust-region step of the policy, then refit V_phi for the next batch.
+            data = batch.flatten().to_torch()
+            stats = trpo_step(policy, data.obs, data.actions, data.log_probs, adv_t,
+                              config.max_kl, config.damping, config.cg_iters, config.max_backtracks)
+            value_loss = baseline.fit(data.obs, targets.reshape(-1))
 
             with torch.no_grad():
-                entropy = policy(t.obs).entropy().mean().item()
-            run.log({
-                "mean_return": float(np.mean(batch.episode_returns)) if batch.episode_returns else np.nan,
-                **stats,
-                "value_loss": value_loss,
-                "entropy": entropy,
-                "explained_variance": explained_variance(batch.values, targets),
-                "episodes": len(batch.episode_returns),
-            }, policy)
+                entropy = policy(data.obs).entropy().mean().item()
+            run.log({**stats, "value_loss": value_loss, "entropy": entropy,
+                     "explained_variance": explained_variance(batch.values, targets)}, policy, batch)
         return policy, run.table()

@@ -1,20 +1,23 @@
 r"""The "vanilla" policy gradient: REINFORCE with a fitted state-value baseline.
 
+Book: Chapter 4, section baselines-vpg (Algorithm 5); the GAE variant is Chapter 6's, and
+Chapter 8's step-size sweep (section tr-step-size) runs this module.
+
 Pseudocode (one iteration = one policy step)::
 
     initialise the policy parameters theta and the value parameters phi
     while fewer than total_steps environment steps have been taken:
         run pi_theta for m whole episodes (num_envs copies in parallel)
         for every step t:
-            G_t   = sum_{t' >= t} gamma^(t'-t) r_t'                 (reward-to-go, Monte Carlo;
+            G^gamma_t = sum_{t' >= t} gamma^(t'-t) r_t'             (discounted reward-to-go;
                     + gamma^(k) V_phi(final obs) if a time limit cut the episode k steps on)
-            A_t   = G_t - V_phi(s_t)                                (lam = None: Algorithm 5)
+            A_t   = G^gamma_t - V_phi(s_t)                          (lam = None: Algorithm 5)
               or  A_t = sum_l (gamma lam)^l delta_{t+l},            (lam given: GAE)
                   delta_t = r_t + gamma V_phi(s_{t+1}) - V_phi(s_t),  target_t = A_t + V_phi(s_t)
         optionally normalise A over the batch
         theta <- Adam step on -(1/N) sum_t log pi_theta(a_t | s_t) A_t
         phi   <- value_epochs epochs of minibatch Adam on (1/N) sum_t (V_phi(s_t) - target_t)^2
-                 (target_t = G_t, or the lambda-return A_t + V_phi(s_t) with GAE)
+                 (target_t = G^gamma_t, or the lambda-return A_t + V_phi(s_t) with GAE)
 
 The advantages are computed with the value function fitted on *earlier* batches and refitted
 only afterwards, so the baseline of a step never depends on that step's own action: with
@@ -33,13 +36,14 @@ limit cut off, its value function never bootstraps.
 
 import dataclasses
 
-import numpy as np
 import torch
 
 from pgcourse import returns
-from pgcourse.algos.onpolicy import explained_variance
+from pgcourse.algos.onpolicy import advantages_and_targets, explained_variance
 from pgcourse.algos.run import Run, RunConfig, adam
 from pgcourse.baselines import ValueBaseline
+
+DEFAULT_ENV = "CartPole-v1"
 
 
 @dataclasses.dataclass
@@ -53,7 +57,7 @@ class Config(RunConfig):
     gamma: float = 0.99
     """Discount of the reward-to-go and of the value function."""
     lam: float | None = 0.95
-    """None: A_t = G_t - V(s_t) (Monte Carlo). A number in [0, 1]: GAE(gamma, lam) advantages."""
+    """None: A_t = G^gamma_t - V(s_t) (Monte Carlo). A number in [0, 1]: GAE(gamma, lam) advantages."""
     normalize_advantages: bool = True
     """Standardise the advantages over the batch before the policy step."""
     episodes_per_batch: int = 4
@@ -72,22 +76,6 @@ class Config(RunConfig):
     """Hidden layer widths of the policy and of the value network."""
 
 
-def advantages_and_targets(batch, gamma, lam=None):
-    """A_t and the value targets for a batch of whole episodes with ``values``/``next_values`` set.
-
-    ``lam=None``: A_t = G_t - V(s_t) (Algorithm 5, :func:`pgcourse.returns.monte_carlo_advantages`).
-    ``lam`` a number: A_t = GAE(gamma, lam). Either way the targets are A_t + V(s_t) (G_t, or the
-    lambda-returns), and an episode cut off by the time limit bootstraps from V(final observation)
-    while a terminated one does not (``batch.next_values`` is 0 there).
-    """
-    if lam is None:
-        A = returns.monte_carlo_advantages(batch.rewards, batch.values, batch.next_values, gamma,
-                                           batch.episode_ends)
-    else:
-        A = returns.gae(batch.rewards, batch.values, batch.next_values, gamma, lam, batch.episode_ends)
-    return A, A + batch.values
-
-
 def train(env_id, config=Config(), seed=0):
     """Train a policy with vanilla policy gradient; return ``(policy, history)``.
 
@@ -99,39 +87,26 @@ def train(env_id, config=Config(), seed=0):
     with Run("vpg", env_id, config, seed, num_envs=config.num_envs) as run:
         policy = run.make_policy(config.hidden)
         optimizer = adam((policy, config.lr))
-        baseline = ValueBaseline(
-            run.envs.single_observation_space.shape[0],
-            config.hidden,
-            lr=config.value_lr,
-            epochs=config.value_epochs,
-            minibatch_size=config.value_minibatch,
-            seed=seed,
-        )
+        baseline = ValueBaseline(run.envs.single_observation_space.shape[0], config.hidden, lr=config.value_lr,
+                                 epochs=config.value_epochs, minibatch_size=config.value_minibatch, seed=seed)
         while not run.done():
+            # Collect whole episodes; estimate A_t with the baseline fitted on earlier batches.
             batch = run.collector.episodes(policy, config.episodes_per_batch, value_fn=baseline.net)
             adv, targets = advantages_and_targets(batch, config.gamma, config.lam)
-            explained = explained_variance(batch.values, targets)
             if config.normalize_advantages:
                 adv = returns.normalize(adv)
 
-            # Policy: one step on the surrogate, with the advantages of the old baseline.
-            t = batch.to_torch()
-            dist = policy(t.obs)
-            log_probs = dist.log_prob(t.actions)
-            policy_loss = -(log_probs * torch.as_tensor(adv, dtype=torch.float32)).mean()
+            # Update the policy: one step on the surrogate.
+            data = batch.to_torch()
+            dist = policy(data.obs)
+            policy_loss = -(dist.log_prob(data.actions) * torch.as_tensor(adv, dtype=torch.float32)).mean()
             optimizer.zero_grad()
             policy_loss.backward()
             optimizer.step()
 
-            # Baseline: refit V_phi on this batch, for the next one.
+            # Update the baseline: refit V_phi on this batch, for the next one.
             value_loss = baseline.fit(batch.obs, targets)
-
-            run.log({
-                "mean_return": float(np.mean(batch.episode_returns)),
-                "policy_loss": policy_loss.item(),
-                "value_loss": value_loss,
-                "entropy": dist.entropy().mean().item(),
-                "explained_variance": explained,
-                "episodes": len(batch.episode_returns),
-            }, policy)
+            run.log({"policy_loss": policy_loss.item(), "value_loss": value_loss,
+                     "entropy": dist.entropy().mean().item(),
+                     "explained_variance": explained_variance(batch.values, targets)}, policy, batch)
         return policy, run.table()
