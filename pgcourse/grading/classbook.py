@@ -102,7 +102,7 @@ class ClassBook:
 
     @property
     def reference(self) -> dict:
-        """What the last reference run measured (grade.Reference.as_dict), or {}."""
+        """What the last reference run measured (timing.Reference.as_dict), or {}."""
         return self.state.get("references", {}).get(self.assignment, {})
 
     def save_reference(self, reference: dict) -> None:
@@ -112,43 +112,40 @@ class ClassBook:
     def _save_state(self) -> None:
         self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
 
-    def record(self, student: str, status: str, reasons: list[str], digest: str, seconds: float,
-               result: dict | None, cells: dict | None = None) -> None:
+    def record(self, student: str, status: str, reasons: list[str], digest: str, result=None) -> None:
         """Write one student's outcome into the class gradebook and the state file.
 
-        ``result`` is the worker's result (scores and autograded notebook) or None for a
-        submission that could not be graded: it then scores 0 everywhere.
+        ``result`` is the worker.SubmissionResult (scores, graded notebook, feedback page), or
+        None for a submission that could not be graded: with no scores it scores 0 everywhere.
         Manual grades survive a regrade of the same notebook and are cleared for a new one.
         """
         previous = self.students.get(student, {})
         same_input = previous.get("digest") == digest
+        grades, comments = (result.grades, result.comments) if result else ({}, {})
         with self.gradebook() as gb:
             gb.update_or_create_student(student)
             submission = gb.update_or_create_submission(self.assignment, student)
             for notebook in submission.notebooks:
                 for grade in notebook.grades:
-                    cell = (result or {}).get("grades", {}).get(grade.name)
+                    cell = grades.get(grade.name)
                     grade.auto_score = cell["auto_score"] if cell else 0.0
                     grade.needs_manual_grade = cell["needs_manual_grade"] if cell else False
                     if not same_input:
                         grade.manual_score = None
                 for comment in notebook.comments:
-                    comment.auto_comment = ((result or {}).get("comments", {})).get(comment.name)
+                    comment.auto_comment = comments.get(comment.name)
             gb.db.commit()
-        target = self.root / "autograded" / student / self.assignment
-        if target.exists():
-            shutil.rmtree(target)
-        if result and result.get("autograded"):
-            target.mkdir(parents=True)
-            shutil.copy(result["autograded"], target)
-        feedback = self.root / "feedback" / student
-        if feedback.exists():
-            shutil.rmtree(feedback)
-        if result and result.get("feedback"):
-            (feedback / self.assignment).mkdir(parents=True)
-            shutil.copy(result["feedback"], feedback / self.assignment)
-        self.students[student] = {"status": status, "reason": "; ".join(reasons),
-                                  "digest": digest, "seconds": round(seconds, 2), "cells": cells or {}}
+        for folder, text, suffix in (("autograded", result and result.autograded, "ipynb"),
+                                     ("feedback", result and result.feedback, "html")):
+            target = self.root / folder / student
+            if target.exists():
+                shutil.rmtree(target)
+            if text:
+                (target / self.assignment).mkdir(parents=True)
+                (target / self.assignment / f"{result.notebook}.{suffix}").write_text(text, encoding="utf-8")
+        self.students[student] = {"status": status, "reason": "; ".join(reasons), "digest": digest,
+                                  "seconds": round(result.seconds if result else 0.0, 2),
+                                  "cells": result.cells if result else {}}
         self._save_state()
 
     def feedback(self, out: Path) -> None:

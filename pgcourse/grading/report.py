@@ -106,6 +106,38 @@ def text_summary(book, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def run_summary(outcomes, rows: list[dict], n_students: int, seconds: float, job, reference=None) -> str:
+    """What this grading run did: counts, the time limits it measured, who needs a look.
+
+    ``outcomes`` are grade.Outcome of this run, ``job`` its worker.Job and ``reference`` the
+    timing.Reference it measured (None if it graded nothing).
+    """
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("graded", "flagged", "failed")}
+    lines = [f"{len(outcomes)} of {n_students} submissions graded in this run ({seconds:.1f} s); "
+             f"class total: {counts['graded']} graded, {counts['flagged']} flagged, {counts['failed']} failed."]
+    if reference is not None:
+        raised = {k: v for k, v in reference.limits.items() if v > job.cell_timeout}
+        lines.append(f"time limits: measured on the instructor notebook ({reference.copies} at once, "
+                     f"{reference.seconds:.1f} s): {job.cell_timeout:g} s per cell"
+                     + (", " + ", ".join(f"{k} {v:g} s" for k, v in raised.items()) if raised else "")
+                     + f"; {reference.submission_timeout:g} s per submission")
+        for problem in reference.problems:
+            lines.append(f"  WARNING reference run: {problem} (fix solutions/: its own tests fail here)")
+    for o in sorted(outcomes, key=lambda o: o.student):
+        if o.status != "graded":
+            lines.append(f"  {o.status:<8} {o.student}: {'; '.join(o.reasons)}")
+    over = [(o.student, r) for o in outcomes for r in o.reasons if "time limit" in r and o.status == "graded"]
+    for student, reason in over:
+        lines.append(f"  timeout  {student}: {reason}")
+    slow = sorted((o for o in outcomes if o.seconds), key=lambda o: -o.seconds)[:3]
+    if slow:
+        lines.append("slowest: " + ", ".join(f"{o.student} {o.seconds:.1f} s" for o in slow))
+    if not job.fence:
+        lines.append("note: student code ran as this user and could read this user's files: the "
+                     "fence needs root and namespaces (see README, For instructors).")
+    return "\n".join(lines)
+
+
 def _table(header: list[str], body: list[list[str]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     rows = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in body)

@@ -20,7 +20,8 @@ It runs as the grader's user; what it does before becoming the kernel:
    process dies, every process the student started dies with it.
 
 Only the standard library is used: this file runs before any student code, on every kernel
-start, and must start fast.
+start, and must start fast. The grader asks it two things before any kernel starts:
+:func:`can_fence` (may it fence here?) and :func:`hidden_paths` (what to cover).
 """
 
 import ctypes
@@ -198,6 +199,33 @@ def probe():
     _check(libc.unshare(CLONE_NEWNS | CLONE_NEWPID), "unshare")
     mount("none", "/", None, MS_REC | MS_PRIVATE)
     mount("tmpfs", "/tmp", "tmpfs", MS_NOSUID | MS_NODEV, "size=1m")
+
+
+def can_fence() -> bool:
+    """Whether kernels can be fenced off here: root, allowed to make namespaces."""
+    import subprocess
+
+    if os.geteuid() != 0:
+        return False
+    return subprocess.run([sys.executable, "-I", os.path.abspath(__file__), "--probe"],
+                          capture_output=True).returncode == 0
+
+
+def hidden_paths(paths) -> list:
+    """The folders to cover in the kernel's view of the file system.
+
+    The given ones (solutions, submissions, output, work area) and, when pgcourse runs from
+    a checkout of the course (``pip install -e``), the whole checkout: its ``.git`` holds
+    every version of the solutions. The sandbox gives back the package and the Python
+    environment inside it.
+    """
+    from pathlib import Path
+
+    folders = [Path(p).resolve() for p in paths]
+    checkout = Path(__file__).resolve().parents[2]
+    if (checkout / "pyproject.toml").exists():
+        folders.append(checkout)
+    return sorted({str(p.parent if p.is_file() else p) for p in folders})
 
 
 if __name__ == "__main__":

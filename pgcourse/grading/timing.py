@@ -19,6 +19,7 @@ Cells are named by their nbgrader ``grade_id`` or, for cells without one, their 
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from datetime import datetime
 
 FACTOR = 4  # limit = FACTOR x the instructor's time for the cell (at least the default)
@@ -62,3 +63,61 @@ def limits_from_reference(runs: list[dict[str, float]], default: float, factor: 
         for key, seconds in times.items():
             slowest[key] = max(seconds, slowest.get(key, 0.0))
     return {key: float(max(default, round(factor * seconds, 1))) for key, seconds in slowest.items()}
+
+
+@dataclass
+class Reference:
+    """What the reference run of the instructor notebook measured."""
+
+    copies: int = 0
+    seconds: float = 0.0  # the slowest copy, whole submission
+    times: dict = field(default_factory=dict)  # cell name -> the slowest copy's seconds
+    limits: dict = field(default_factory=dict)  # cell name -> limit for the students
+    submission_timeout: float = 0.0
+    problems: list[str] = field(default_factory=list)  # the instructor notebook did not score full marks
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def measure_reference(workspace, job, copies: int, limits, logs) -> Reference:
+    """Grade the instructor notebook ``copies`` times at once; per-cell limits from its times.
+
+    ``workspace`` is a worker.Workspace, ``job`` the students' worker.Job and ``limits`` the
+    grade.Limits. The copies run as the students will (same sandbox, same number at once), so
+    the times are those of this machine under this grading's own load. The reference gets
+    generous limits itself: its purpose is to measure, and a slow instructor notebook is
+    reported, not cut.
+    """
+    import nbformat
+
+    from .collect import Submission
+    from .worker import Job, grade_many
+
+    reference = Reference(copies=copies)
+    ref_job = Job(**{**job.__dict__, "cell_limits": {},
+                     "cell_timeout": max(limits.cell_timeout, limits.submission_timeout)})
+    job_dirs = []
+    for i in range(copies):
+        ref_job.student = f"reference-{i}"
+        job_dirs.append(workspace.prepare(Submission(ref_job.student, path=workspace.source_nb), ref_job,
+                                          folder="reference"))
+    runs = []
+    wall = max(limits.submission_timeout, 600)
+    for result in grade_many(job_dirs, copies, wall, logs, "reference"):
+        reference.seconds = max(reference.seconds, result.seconds)
+        if result.failure:
+            reference.problems.append(f"{result.student}: {result.failure}")
+            continue
+        runs.append(cell_times(nbformat.reads(result.autograded, as_version=4)))
+        short = [f"{name} {g['auto_score']:g} of {g['max_score']:g}" for name, g in result.grades.items()
+                 if not g["needs_manual_grade"] and g["auto_score"] is not None and g["auto_score"] < g["max_score"]]
+        if short:
+            reference.problems.append(f"{result.student}: the instructor notebook scored " + ", ".join(short))
+    reference.problems = list(dict.fromkeys(reference.problems))
+    for times in runs:
+        for key, seconds in times.items():
+            reference.times[key] = round(max(seconds, reference.times.get(key, 0.0)), 2)
+    reference.limits = limits_from_reference(runs, limits.cell_timeout, limits.timeout_factor)
+    reference.submission_timeout = max(limits.submission_timeout, round(limits.timeout_factor * reference.seconds))
+    return reference
