@@ -194,6 +194,7 @@ def test_class_report(hostile):
             assert f"<td>{student}</td><td>{case[2]}</td>" in report, student
     assert "<h2>Slowest cells</h2>" in report and "<td>infinite-loop</td><td>test_add</td><td>6." in report
     assert not [h for h in HIDDEN if h in report]
+    assert "<h2>Similar code</h2>" in report and "a reason to look, not a finding" in report
     assert not re.findall(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//""", report)
     text = hostile.summary
     assert "totals:" in text and "test_add: " in text and "full marks; most common failure" in text

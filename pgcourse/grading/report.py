@@ -3,7 +3,8 @@
 What an instructor looks at the morning after a deadline: how the totals are spread, which
 test cells most students fail and with what message (the first line only; a hidden test's code
 never appears), which submissions need a human look and why, and which cells were slowest
-against their time limits. Everything is in the one HTML file (the histogram is an embedded
+against their time limits, and which pairs of submissions have suspiciously similar code
+(similarity.py). Everything is in the one HTML file (the histogram is an embedded
 PNG); the page loads nothing from anywhere.
 """
 
@@ -161,7 +162,10 @@ def write_report(book, rows: list[dict], path: Path) -> None:
                             [[k, f"{times[k]:.1f}", f"{limits.get(k, 0):g}"] for k in slowest]))
         for problem in reference.get("problems", []):
             parts.append(f"<p><strong>Warning:</strong> {html.escape(problem)}</p>")
+    from .similarity import SECTION_STYLE, report_section
+
+    parts.append(report_section(book))
     page = ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
-            f"<title>{html.escape(book.assignment)}: class report</title><style>{STYLE}</style></head>\n<body>\n"
+            f"<title>{html.escape(book.assignment)}: class report</title><style>{STYLE}\n{SECTION_STYLE}</style></head>\n<body>\n"
             + "\n".join(parts) + "\n</body></html>\n")
     Path(path).write_text(page, encoding="utf-8")
