@@ -4,7 +4,7 @@
     pgcourse release [NAME ...]
     pgcourse check NOTEBOOK
     pgcourse grade SUBMISSIONS --assignment NAME --out DIR [--jobs N] [--redo] ...
-    pgcourse export --assignment NAME --out DIR
+    pgcourse export --assignment NAME --out DIR [--format canvas|moodle|csv --roster ROSTER.csv] ...
 
 Each subcommand is a thin layer over a function of the package (pgcourse.algos,
 pgcourse.grading); run "pgcourse COMMAND --help" for its options. A mistake in the command
@@ -172,11 +172,28 @@ def cmd_grade(args) -> int:
 def cmd_export(args) -> int:
     from .grading import export
 
+    from .grading.lms import export_class
+
     try:
         rows = export(args.out, args.assignment)
     except FileNotFoundError as e:
         raise UsageError(str(e)) from None
     print(f"wrote {len(rows)} rows to {Path(args.out) / 'grades.csv'} and the feedback pages")
+    done = export_class(args.out, args.assignment, rows, fmt=args.format, roster=args.roster, column=args.column,
+                        missing=args.missing, output=args.output, submissions=args.submissions, due=args.due,
+                        late_penalty=args.late_penalty)
+    if args.due:
+        late = [r["student"] for r in rows if float(r["penalty"]) > 0]
+        print(f"late penalties ({args.late_penalty}, due {args.due}): {len(late)} students"
+              + (": " + ", ".join(late) if late else ""))
+    if done is not None:
+        print(f"wrote {done.students} roster students to {done.path} ({args.format})")
+        if done.missing:
+            print(f"  no submission ({'0' if args.missing == 'zero' else 'empty cell'}): {', '.join(done.missing)}")
+        if done.failed:
+            print(f"  failed, 0 until you look (see report.html): {', '.join(done.failed)}")
+        if done.not_in_roster:
+            print(f"  WARNING graded but in no roster row, so not in {done.path.name}: {', '.join(done.not_in_roster)}")
     return 0
 
 
@@ -270,6 +287,19 @@ def parser(full_help: bool = False) -> argparse.ArgumentParser:
     e = sub.add_parser("export", help="rewrite grades.csv and feedback after manual grading", formatter_class=formatter)
     e.add_argument("--assignment", required=True, help="the graded assignment")
     e.add_argument("--out", required=True, help="the output folder of pgcourse grade")
+    e.add_argument("--format", choices=("canvas", "moodle", "csv"),
+                   help="also write the file this LMS's gradebook import reads (needs --roster)")
+    e.add_argument("--roster", help="CSV: column student (submission folder) and the LMS ids "
+                   "(name, lms_id, sis_user_id, sis_login_id, section, id_number, email)")
+    e.add_argument("--column", help="the assignment's column title in the LMS file (default: the assignment; "
+                   "Canvas: 'NAME (ID)' as in a Canvas export updates that assignment)")
+    e.add_argument("--missing", choices=("zero", "empty"), default="zero",
+                   help="what a roster student with no submission gets: 0, or an empty cell")
+    e.add_argument("--output", help="the LMS file (default: OUT/ASSIGNMENT-FORMAT.csv)")
+    e.add_argument("--submissions", help="the submissions folder, for its timestamp.txt files (late penalties)")
+    e.add_argument("--due", help="due date, e.g. '2026-12-15 23:59:00 UTC' (late penalties)")
+    e.add_argument("--late-penalty", default="none",
+                   help="none, zero, or P%%/day or P%%/hour of the maximum per started day or hour late")
     e.set_defaults(func=cmd_export)
     return p
 
