@@ -161,7 +161,7 @@ def cmd_grade(args) -> int:
     kwargs = {"zip_pattern": args.zip_pattern} if args.zip_pattern else {}
     try:
         grade(args.submissions, args.assignment, args.out, solutions=solutions, jobs=args.jobs,
-              redo=args.redo, limits=limits, **kwargs)
+              redo=args.redo, limits=limits, scheduler=args.scheduler, **kwargs)
     except SourceChanged as e:
         raise UsageError(str(e)) from None
     out = Path(args.out)
@@ -282,6 +282,9 @@ def parser(full_help: bool = False) -> argparse.ArgumentParser:
                    help="characters of output kept per cell in the graded notebook and the feedback")
     g.add_argument("--zip-pattern", help="regular expression with groups student_id and file_id "
                    "for the file names in an LMS zip (default: STUDENT_NOTEBOOK.ipynb)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="grade on a Dask cluster: its scheduler's address (tcp://host:8786) or scheduler file; "
+                        "--jobs is then the workers' business (default: grade on this machine)")
     g.set_defaults(func=cmd_grade)
 
     e = sub.add_parser("export", help="rewrite grades.csv and feedback after manual grading", formatter_class=formatter)

@@ -112,12 +112,15 @@ class ClassBook:
     def _save_state(self) -> None:
         self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
 
-    def record(self, student: str, status: str, reasons: list[str], digest: str, result=None) -> None:
+    def record(self, student: str, status: str, reasons: list[str], digest: str, result=None,
+               worker: str = "", time_limits: str = "") -> None:
         """Write one student's outcome into the class gradebook and the state file.
 
         ``result`` is the worker.SubmissionResult (scores, graded notebook, feedback page), or
         None for a submission that could not be graded: with no scores it scores 0 everywhere.
         Manual grades survive a regrade of the same notebook and are cleared for a new one.
+        ``worker`` and ``time_limits`` say which Dask worker graded it with which limits
+        (cluster.py; empty when graded on this machine).
         """
         previous = self.students.get(student, {})
         same_input = previous.get("digest") == digest
@@ -145,7 +148,8 @@ class ClassBook:
                 (target / self.assignment / f"{result.notebook}.{suffix}").write_text(text, encoding="utf-8")
         self.students[student] = {"status": status, "reason": "; ".join(reasons), "digest": digest,
                                   "seconds": round(result.seconds if result else 0.0, 2),
-                                  "cells": result.cells if result else {}}
+                                  "cells": result.cells if result else {}, "worker": worker,
+                                  "time_limits": time_limits}
         self._save_state()
 
     def feedback(self, out: Path) -> None:
@@ -181,7 +185,8 @@ class ClassBook:
         """Write the grade table (one row per student) to ``path`` and return its rows.
 
         Columns: student, one per graded cell (points), total, max, status, reason,
-        manual_pending (written answers still to be graded by hand).
+        manual_pending (written answers still to be graded by hand), worker and time_limits
+        (the Dask worker that graded it and the limits it measured; empty when graded here).
         """
         _, cells = self.notebook_cells()
         rows = []
@@ -202,8 +207,11 @@ class ClassBook:
                 row["status"] = info["status"]
                 row["reason"] = info["reason"]
                 row["manual_pending"] = " ".join(pending)
+                row["worker"] = info.get("worker", "")
+                row["time_limits"] = info.get("time_limits", "")
                 rows.append(row)
-        fields = ["student", *[n for n, _, _ in cells], "total", "max", "status", "reason", "manual_pending"]
+        fields = ["student", *[n for n, _, _ in cells], "total", "max", "status", "reason", "manual_pending", "worker",
+                  "time_limits"]
         with open(path, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()

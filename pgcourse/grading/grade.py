@@ -67,8 +67,12 @@ def default_jobs() -> int:
 
 def grade(submissions, assignment: str, out, solutions="solutions", jobs: int | None = None,
           redo: bool = False, limits: Limits = Limits(), zip_pattern: str = ZIP_PATTERN,
-          echo=print) -> list[dict]:
+          echo=print, scheduler: str | None = None) -> list[dict]:
     """Grade ``submissions`` (a folder or an LMS zip) for ``assignment`` into ``out``.
+
+    With ``scheduler`` (a Dask scheduler's address or scheduler file) each submission is a
+    task on that cluster, its limits measured on the worker that grades it (cluster.py);
+    without, they are graded here, ``jobs`` at a time.
 
     Writes ``out/grades.csv``, ``out/feedback/<student>.html`` and ``out/report.html``, keeps
     the class's nbgrader course folder in ``out/course`` and returns the rows of the grade table.
@@ -94,8 +98,14 @@ def grade(submissions, assignment: str, out, solutions="solutions", jobs: int | 
                   hide=hidden_paths([solutions, submissions, out, work]))
         subs = find_submissions(root, assignment, notebook)
         todo, outcomes = stage_all(subs, book, space, job, redo)
-        reference = None
-        if todo:
+        reference, workers = None, {}
+        if todo and scheduler:
+            from .cluster import run_all as run_on_cluster
+
+            done, workers = run_on_cluster(todo, book, scheduler, job, limits, space)
+            outcomes += done
+            job.fence = all(w["fence"] for w in workers.values())
+        elif todo:
             logs = out / "course" / "logs"
             logs.mkdir(parents=True, exist_ok=True)
             reference = measure_reference(space, job, min(jobs, len(todo)), limits, logs)
@@ -108,8 +118,11 @@ def grade(submissions, assignment: str, out, solutions="solutions", jobs: int | 
         book.feedback(out / "feedback")
     rows = book.export(out / "grades.csv")
     write_report(book, rows, out / "report.html")
-    echo(run_summary(outcomes, rows, len(subs), time.monotonic() - started, job, reference) + "\n"
-         + text_summary(book, rows) + f"\nclass report: {out / 'report.html'}")
+    summary = run_summary(outcomes, rows, len(subs), time.monotonic() - started, job, reference)
+    for name, worker in sorted(workers.items()):
+        summary += f"\nworker {name}: time limits {worker['time_limits']}"
+        summary += "".join(f"\n  WARNING reference run on {name}: {p}" for p in worker["problems"])
+    echo(summary + "\n" + text_summary(book, rows) + f"\nclass report: {out / 'report.html'}")
     return rows
 
 
