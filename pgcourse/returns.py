@@ -3,7 +3,8 @@ r"""Returns, TD residuals and advantage estimates, written as the book writes th
 Every estimator here is one backward pass over time. For a stream of rewards
 $r_0, \dots, r_{T-1}$ with episode-end flags $d_t$ (1 where an episode ended at step $t$):
 
-    reward-to-go         G_t     = r_t + gamma * (1 - d_t) * G_{t+1},              G_T = 0
+    reward-to-go         G^gamma_t = r_t + gamma * (1 - d_t) * G^gamma_{t+1},      G^gamma_T = 0
+                         (the book's G_t when gamma = 1, its G^gamma_t otherwise)
     TD residual          delta_t = r_t + gamma * V(s_{t+1}) - V(s_t)
     GAE(gamma, lam)      A_t     = delta_t + gamma * lam * (1 - d_t) * A_{t+1},    A_T = 0
     n-step return        G_t^(n) = sum_{k<n} gamma^k r_{t+k} + gamma^n V(s_{t+n})
@@ -131,7 +132,7 @@ def _backward_recursion(x: np.ndarray, decay: np.ndarray) -> np.ndarray:
 
 
 def discounted_return(rewards, gamma) -> float:
-    r"""Discounted return of one episode, $G_0 = \sum_{t=0}^{T-1} \gamma^t r_t$.
+    r"""Discounted return of one episode, $G^\gamma_0 = \sum_{t=0}^{T-1} \gamma^t r_t$.
 
     ``rewards`` has shape ``(T,)``; the result is a Python float.
     """
@@ -160,20 +161,21 @@ def trajectory_returns(rewards, episode_ends=None):
 
 
 def reward_to_go(rewards, gamma=1.0, episode_ends=None):
-    r"""Reward-to-go $G_t = \sum_{t'=t}^{e_t} \gamma^{t'-t} r_{t'}$ of every step.
+    r"""Reward-to-go $G^\gamma_t = \sum_{t'=t}^{e_t} \gamma^{t'-t} r_{t'}$ of every step ($G_t$ if $\gamma = 1$).
 
     Book: Chapter 3, Algorithm 2 ($\gamma = 1$, $\psi_t = G_t$) and Algorithm 3 ($\gamma < 1$,
     $\psi_t = G^\gamma_t$).
 
     $e_t$ is the last step of the episode containing $t$ (or the last step of the data).
-    Computed by the backward recursion $G_t = r_t + \gamma (1 - d_t) G_{t+1}$, $G_T = 0$.
+    Computed by the backward recursion $G^\gamma_t = r_t + \gamma (1 - d_t) G^\gamma_{t+1}$,
+    $G^\gamma_T = 0$.
     No bootstrapping: an episode cut off by the end of the data just stops there.
     """
     r = _check_stream(rewards, "rewards")
     gamma = _check_unit(gamma, "gamma")
     ends = _check_ends(episode_ends, r.shape)
 
-    G = _backward_recursion(r, gamma * (1.0 - ends))  # G_t = r_t + gamma (1 - d_t) G_{t+1}
+    G = _backward_recursion(r, gamma * (1.0 - ends))  # G^gamma_t = r_t + gamma (1 - d_t) G^gamma_{t+1}
     return _like(G, rewards)
 
 
@@ -205,13 +207,14 @@ def _bootstrapped_returns(r, next_v, gamma, ends):
 
 
 def monte_carlo_advantages(rewards, values, next_values, gamma, episode_ends=None):
-    r"""$\hat A_t = G_t - V(s_t)$ with the Monte Carlo return $G_t$ of the rest of the episode.
+    r"""$\hat A_t = G^\gamma_t - V(s_t)$ with the Monte Carlo return $G^\gamma_t$ of the rest of the episode.
 
-    Book: Chapter 4, Algorithm 5 (the fitted state-value baseline, $\psi_t = G_t - V_\phi(s_t)$).
-    $G_t = r_t + \gamma G_{t+1}$ inside an episode; at its last step the tail is ``next_values``,
+    Book: Chapter 4, Algorithm 5 (the fitted state-value baseline, $\psi_t = G_t - V_\phi(s_t)$,
+    here with a discount: $G_t$ is $G^\gamma_t$ at $\gamma = 1$).
+    $G^\gamma_t = r_t + \gamma G^\gamma_{t+1}$ inside an episode; at its last step the tail is ``next_values``,
     which is 0 after a termination (plain reward-to-go) and V(final observation) after a
     time-limit truncation: that value stands in for the rewards the time limit cut off, the
-    package's one rule for truncations. The value targets are ``advantages + values`` ($G_t$).
+    package's one rule for truncations. The value targets are ``advantages + values`` ($G^\gamma_t$).
     """
     r = _check_stream(rewards, "rewards")
     v = _check_like(values, "values", r.shape)

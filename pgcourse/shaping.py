@@ -16,7 +16,7 @@ What is here:
 
 * ``PotentialShaping(env, potential, gamma)`` -- a gymnasium wrapper that shapes the rewards of
   any environment as above (terminal and truncated steps are told apart; see its docstring).
-* ``shaped_reward_model(R, phi, gamma, terminal)`` -- the same transformation applied to a
+* ``shaped_reward_model(R, potential, gamma, terminal)`` -- the same transformation applied to a
   tabular reward array R[s, a, s'].
 * ``value_iteration(P, R, gamma, terminal)`` -- V*, a greedy optimal policy and the number of
   sweeps it took::
@@ -37,8 +37,8 @@ What is here:
       theta[s, a] <- 0  (uniform policy)
       repeat until total_steps environment steps
           run one episode with pi_theta(a|s) = softmax(theta[s])_a
-          G_t <- sum_{t' >= t} gamma^(t'-t) r_{t'}             (rewards as the env gives them)
-          theta[s_t] <- theta[s_t] + lr * G_t * (onehot(a_t) - pi_theta(.|s_t))   for every t
+          G^gamma_t <- sum_{t' >= t} gamma^(t'-t) r_{t'}       (rewards as the env gives them)
+          theta[s_t] <- theta[s_t] + lr * G^gamma_t * (onehot(a_t) - pi_theta(.|s_t))   for every t
 """
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ class PotentialShaping(gym.Wrapper):
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         self.gamma = float(gamma)
         if callable(potential):
-            self._phi = potential
+            self._potential_fn = potential
         else:
             table = np.asarray(potential, dtype=float)
             space = env.observation_space
@@ -110,42 +110,43 @@ class PotentialShaping(gym.Wrapper):
                                 "pass a function potential(obs) instead")
             if table.shape != (space.n,):
                 raise ValueError(f"potential array must have shape ({space.n},), got {table.shape}")
-            self._phi = lambda obs: table[int(obs) - space.start]
-        self._last_phi = None  # Phi(s_t) of the current state; None before reset()
+            self._potential_fn = lambda obs: table[int(obs) - space.start]
+        self._last_potential = None  # Phi(s_t) of the current state; None before reset()
 
     def potential(self, obs) -> float:
         """Phi(obs) as a float (without the terminal convention)."""
-        return float(self._phi(obs))
+        return float(self._potential_fn(obs))
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._last_phi = self.potential(obs)
+        self._last_potential = self.potential(obs)
         return obs, info
 
     def step(self, action):
-        if self._last_phi is None:
+        if self._last_potential is None:
             raise RuntimeError("call reset() before step()")
         obs, reward, terminated, truncated, info = self.env.step(action)
-        next_phi = 0.0 if terminated else self.potential(obs)
-        shaped = float(reward) + self.gamma * next_phi - self._last_phi
-        self._last_phi = next_phi
+        next_potential = 0.0 if terminated else self.potential(obs)
+        shaped = float(reward) + self.gamma * next_potential - self._last_potential
+        self._last_potential = next_potential
         info = dict(info, unshaped_reward=reward)
         return obs, shaped, terminated, truncated, info
 
 
-def shaped_reward_model(R, phi, gamma, terminal=None):
+def shaped_reward_model(R, potential, gamma, terminal=None):
     """Shaped rewards of a tabular MDP: ``R~[s, a, s'] = R[s, a, s'] + gamma Phi(s') - Phi(s)``.
 
-    ``R`` has shape (S, A, S); ``phi`` shape (S,). Potentials of terminal states are taken as 0
-    (as in :class:`PotentialShaping`), so the absorbing self-loops keep reward 0.
+    ``R`` has shape (S, A, S); ``potential`` (the table of Phi) shape (S,). Potentials of terminal
+    states are taken as 0 (as in :class:`PotentialShaping`), so the absorbing self-loops keep
+    reward 0.  (The book keeps ``phi`` for a critic's parameters, hence the name.)
     """
     R = np.asarray(R, dtype=float)
-    phi = np.asarray(phi, dtype=float)
-    if R.ndim != 3 or phi.shape != (R.shape[0],):
-        raise ValueError(f"need R of shape (S, A, S) and phi of shape (S,), got {R.shape}, {phi.shape}")
+    Phi = np.asarray(potential, dtype=float)
+    if R.ndim != 3 or Phi.shape != (R.shape[0],):
+        raise ValueError(f"need R of shape (S, A, S) and potential of shape (S,), got {R.shape}, {Phi.shape}")
     if terminal is not None:
-        phi = np.where(np.asarray(terminal, dtype=bool), 0.0, phi)
-    return R + gamma * phi[None, None, :] - phi[:, None, None]
+        Phi = np.where(np.asarray(terminal, dtype=bool), 0.0, Phi)
+    return R + gamma * Phi[None, None, :] - Phi[:, None, None]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -259,7 +260,7 @@ def chain_reinforce(env, total_steps, lr=0.5, gamma=0.99, seed=0, stop_when_solv
 
     The policy is ``pi_theta(a|s) = softmax(theta[s])_a`` with ``theta`` of shape (S, 2), started
     at 0 (uniform). After each episode every visited ``theta[s_t]`` moves by
-    ``lr * G_t * (onehot(a_t) - pi_theta(.|s_t))``, where ``G_t`` is the discounted reward-to-go of
+    ``lr * G^gamma_t * (onehot(a_t) - pi_theta(.|s_t))``, where ``G^gamma_t`` is the discounted reward-to-go of
     the rewards *the environment returns* (shaped ones if it is wrapped). Whether an episode
     succeeded is read from ``info["position"]``, so shaping cannot fake it.
 
