@@ -64,26 +64,47 @@ def infer_noise(state, action, next_state):
     return next_state - predicted
 
 
-def lqr(horizon=HORIZON):
+def lqr(horizon=HORIZON, dynamics=A, force_scale=MAX_FORCE):
     """The optimal time-varying controller a_t = -K_t s_t and its expected return.
 
     In terms of the action a (force u = 2a) the input matrix is 2B and the action cost 4.
+    ``dynamics`` (the matrix A) and ``force_scale`` (u = force_scale a, in the dynamics and in the
+    cost) describe another model of the same linear-quadratic form, for the optimal gains of the
+    wrong models of Chapter 9; the defaults are the environment.
     Backwards from P_T = 0:  K_t = (R + B^T P_{t+1} B)^{-1} B^T P_{t+1} A,
     P_t = Q + A^T P_{t+1} (A - B K_t), with the cost-to-go E[s^T P_t s] + c_t, c_t = c_{t+1} +
     SIGMA_W^2 tr(P_{t+1}).  Returns ``(gains, optimal_return)``: gains of shape (horizon, 1, 2)
     and -E[s_0^T P_0 s_0] - c_0 for the uniform start distribution, E[s_0 s_0^T] = diag(high^2/3).
     """
-    Q, R = np.diag(Q_DIAG), np.array([[R_WEIGHT * MAX_FORCE**2]])
-    Bu = MAX_FORCE * B
+    Q, R = np.diag(Q_DIAG), np.array([[R_WEIGHT * force_scale**2]])
+    Bu, Am = force_scale * B, np.asarray(dynamics, dtype=float)
     P, c = np.zeros((2, 2)), 0.0
     gains = []
     for _ in range(horizon):
         c += SIGMA_W**2 * np.trace(P)
-        K = np.linalg.solve(R + Bu.T @ P @ Bu, Bu.T @ P @ A)
-        P = Q + A.T @ P @ (A - Bu @ K)
+        K = np.linalg.solve(R + Bu.T @ P @ Bu, Bu.T @ P @ Am)
+        P = Q + Am.T @ P @ (Am - Bu @ K)
         gains.append(K)
     second_moment = np.diag(np.square(START_HIGH) / 3.0)
     return np.array(gains[::-1]), -float(np.trace(P @ second_moment) + c)
+
+
+def fixed_gain_return(gain, horizon=HORIZON):
+    """Exact expected return of the stationary controller a = -gain s on the unclipped dynamics.
+
+    The second moment S_t = E[s_t s_t^T] follows S_{t+1} = (A - 2B K) S_t (A - 2B K)^T + SIGMA_W^2 I
+    from S_0 = diag(high^2/3), and the expected reward of step t is -tr((Q + 4 K^T K) S_t).  With
+    the gain of :func:`lqr` at t = 0 this is the return of :func:`lqr_policy` up to the clip, to
+    compare with the time-varying optimum.
+    """
+    K = np.asarray(gain, dtype=float).reshape(1, 2)
+    closed_loop = A - MAX_FORCE * B @ K
+    cost = np.diag(Q_DIAG) + R_WEIGHT * MAX_FORCE**2 * K.T @ K
+    S, total = np.diag(np.square(START_HIGH) / 3.0), 0.0
+    for _ in range(horizon):
+        total -= np.trace(cost @ S)
+        S = closed_loop @ S @ closed_loop.T + SIGMA_W**2 * np.eye(2)
+    return float(total)
 
 
 def lqr_policy():
