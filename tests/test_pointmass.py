@@ -75,3 +75,30 @@ def test_lqr_return_is_the_mean_return_of_the_lqr_controller():
         returns.append(total)
     stderr = np.std(returns) / np.sqrt(len(returns))
     assert abs(np.mean(returns) - optimal) < 4 * stderr
+
+
+def test_fixed_gain_return_is_the_mean_return_of_a_fixed_gain_in_the_model():
+    """Exact second-moment recursion against 20,000 simulated episodes of the torch model."""
+    gain = np.array([[0.8, 0.5]])  # a stationary gain other than the optimum, actions well inside +-1
+    n = 20_000
+    gen = torch.Generator().manual_seed(0)
+    state = (2 * torch.rand(n, 2, generator=gen, dtype=torch.float64) - 1) * torch.tensor(pm.START_HIGH, dtype=torch.float64)
+    total = torch.zeros(n, dtype=torch.float64)
+    for _ in range(pm.HORIZON):
+        noise = pm.SIGMA_W * torch.randn(n, 2, generator=gen, dtype=torch.float64)
+        state, r = pm.model_step(state, -(state @ torch.tensor(gain.T)), noise)
+        total += r
+    stderr = total.std().item() / np.sqrt(n)
+    assert abs(total.mean().item() - pm.fixed_gain_return(gain)) < 4 * stderr
+    # the time-varying optimum is better than any fixed gain, the optimal K_0 included
+    gains, optimal = pm.lqr()
+    assert optimal > pm.fixed_gain_return(gains[0]) > pm.fixed_gain_return(gain)
+
+
+def test_lqr_of_another_model():
+    gains = pm.lqr()[0]
+    # a quarter of the force in the dynamics and in the cost: the same problem in u, so K = 4 K_true
+    assert np.allclose(pm.lqr(force_scale=0.25 * pm.MAX_FORCE)[0], 4 * gains)
+    # without the drift, x cannot be moved: its optimal gain is 0, v is still damped
+    no_drift = pm.lqr(dynamics=np.eye(2))[0]
+    assert np.all(no_drift[:, 0, 0] == 0) and np.all(no_drift[:-1, 0, 1] > 0)
