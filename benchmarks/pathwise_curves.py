@@ -1,6 +1,7 @@
 """Learning curves of Chapter 9: pathwise learners on Pendulum-v1 and on the point mass.
 
     python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000] [--seed-list 0 1] [--out FILE]
+                                         [--methods Pendulum-v1:ddpg pgcourse/PointMass-v0:svginf ...]
 
 Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults.  pgcourse/PointMass-v0: SVG(inf),
 DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
@@ -9,6 +10,8 @@ deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of see
 ``evaluation_seed(s, k)``);
 writes ``benchmarks/pathwise_curves.csv`` with one row per evaluation: env, method, seed, step,
 eval_return, wall_time.  Chapter 9 plots it and reruns a prefix of seed 0 of each method.
+With ``--methods ENV:METHOD ...`` only those runs are made, and their rows replace the same
+(env, method) rows of the file, the others are kept.
 """
 
 import argparse
@@ -17,7 +20,7 @@ import pathlib
 import pandas as pd
 
 import pgcourse  # noqa: F401
-from pgcourse.algos import a2c, ddpg, svg
+from pgcourse.algos import a2c, ddpg, svg0, svg1, svginf
 
 OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
 EVAL_EPISODES = 10
@@ -28,10 +31,10 @@ def configs(steps):
     common = dict(total_steps=steps, eval_every_steps=1_000, eval_episodes=EVAL_EPISODES, progress=False)
     return {
         ("Pendulum-v1", "ddpg"): (ddpg.train, ddpg.Config(**common)),
-        ("Pendulum-v1", "svg0"): (svg.train_svg0, svg.Config(**common)),
-        ("Pendulum-v1", "svg1"): (svg.train_svg1, svg.Config(**common)),
+        ("Pendulum-v1", "svg0"): (svg0.train, svg0.Config(**common)),
+        ("Pendulum-v1", "svg1"): (svg1.train, svg1.Config(**common)),
         # 4 episodes of 100 steps per iteration: evaluations at 1,200, 2,000, 3,200, 4,000, ...
-        ("pgcourse/PointMass-v0", "svginf"): (svg.train_svginf, svg.InfConfig(**common)),
+        ("pgcourse/PointMass-v0", "svginf"): (svginf.train, svginf.Config(**common)),
         ("pgcourse/PointMass-v0", "ddpg"): (ddpg.train, ddpg.Config(warmup_steps=500, **common)),
         # 8 x 16 = 128 steps per iteration: every 8 iterations is 1,024 steps
         ("pgcourse/PointMass-v0", "a2c"): (a2c.train, a2c.Config(**{**common, "eval_every_steps": 1024})),
@@ -53,16 +56,29 @@ def main():
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--seed-list", type=int, nargs="+", help="run these seeds instead of 0..seeds-1")
     p.add_argument("--out", type=pathlib.Path, default=OUT)
+    p.add_argument("--methods", nargs="+", metavar="ENV:METHOD",
+                   help="run only these and replace their rows of --out, keeping the others")
     args = p.parse_args()
+    runs = list(configs(args.steps))
+    if args.methods:
+        runs = [tuple(m.rsplit(":", 1)) for m in args.methods]
+        unknown = set(runs) - set(configs(args.steps))
+        if unknown:
+            p.error(f"unknown ENV:METHOD {sorted(unknown)}; known: {[f'{e}:{m}' for e, m in configs(args.steps)]}")
     frames = []
     for seed in args.seed_list or range(args.seeds):
-        for env, method in configs(args.steps):
+        for env, method in runs:
             rows = run_one(env, method, seed, args.steps)
             frames.append(rows)
             print(f"{env:22s} {method:7s} seed {seed}: final evaluation {rows.eval_return.iloc[-1]:8.1f}, "
                   f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
     columns = ["env", "method", "seed", "k", "step", "eval_return", "wall_time"]
-    pd.concat(frames)[columns].to_csv(args.out, index=False, float_format="%.6g")
+    table = pd.concat(frames)[columns]
+    if args.methods:  # keep the rows of every other (env, method)
+        old = pd.read_csv(args.out)
+        replaced = pd.Series(list(zip(old.env, old.method))).isin(runs).to_numpy()
+        table = pd.concat([old[~replaced], table])
+    table.to_csv(args.out, index=False, float_format="%.6g")
     print(f"wrote {args.out}")
 
 

@@ -1,4 +1,5 @@
-"""SVG's pieces: reparameterisation, inferred noise, the rollout objective, the registry, learning."""
+"""SVG's pieces: reparameterisation, inferred noise, SVG(1) at a stored transition, the rollout
+objective, the registry, learning."""
 
 import gymnasium as gym
 import numpy as np
@@ -6,7 +7,7 @@ import torch
 
 import pgcourse  # noqa: F401
 from pgcourse import algos
-from pgcourse.algos import svg
+from pgcourse.algos import svg, svg0, svg1, svginf
 from pgcourse.envs import pointmass as pm
 from pgcourse.policies import DeterministicMLP, QMLP
 from pgcourse.rollout import evaluate
@@ -52,8 +53,8 @@ def test_replayed_episodes_are_the_real_ones_and_the_gradient_is_exact():
     obs, actions, next_obs = (torch.tensor(np.array(x), dtype=torch.float64).transpose(0, 1)
                               for x in (obs, actions, next_obs))
     z = svg.infer_policy_noise(mean, obs, actions, 0.2)
-    w = next_obs - pm.model_step(obs, actions)[0]
-    replayed = svg.rollout_return(mean, pm.model_step, obs[0], z, w, 0.2)
+    zeta = next_obs - pm.model_step(obs, actions)[0]
+    replayed = svg.rollout_return(mean, pm.model_step, obs[0], z, zeta, 0.2)
     assert np.allclose(replayed.detach().numpy(), returns, rtol=1e-4)
 
     weight = mean.net[-2].weight  # the last linear layer
@@ -62,9 +63,9 @@ def test_replayed_episodes_are_the_real_ones_and_the_gradient_is_exact():
     for i in range(weight.numel()):
         with torch.no_grad():
             weight.view(-1)[i] += eps
-            up = svg.rollout_return(mean, pm.model_step, obs[0], z, w, 0.2).sum()
+            up = svg.rollout_return(mean, pm.model_step, obs[0], z, zeta, 0.2).sum()
             weight.view(-1)[i] -= 2 * eps
-            down = svg.rollout_return(mean, pm.model_step, obs[0], z, w, 0.2).sum()
+            down = svg.rollout_return(mean, pm.model_step, obs[0], z, zeta, 0.2).sum()
             weight.view(-1)[i] += eps
         fd.view(-1)[i] = (up - down) / (2 * eps)
     assert torch.allclose(grad, fd, rtol=1e-5, atol=1e-7)
@@ -84,9 +85,91 @@ def test_svg0_actor_loss_sign_and_critic_untouched():
     assert -svg.svg0_actor_loss(mean, critic, obs, 0.1, z).item() > q0
 
 
+class _LinearModel(torch.nn.Module):
+    """The point mass's exact model in SVG(1)'s interface: f(s, a) = A s + 2 B a, r = -(s^T Q s + 4 a^2)."""
+
+    def next_state(self, obs, actions):
+        return pm.model_step(obs, actions)[0]
+
+    def reward(self, obs, actions):
+        return pm.model_step(obs, actions)[1]
+
+
+P_VALUE = torch.tensor([[2.0, 0.3], [0.3, 0.5]], dtype=torch.float64)
+
+
+def _quadratic_value(obs):
+    """V(s) = -s^T P s."""
+    return -torch.einsum("...i,ij,...j->...", obs, P_VALUE, obs)
+
+
+def _stored_transitions():
+    """Three transitions of the point mass whose actions were drawn far from the current mean,
+    by behaviours whose densities make the truncated ratios 0.5, 2 and (truncated) 5."""
+    mean = torch.nn.Linear(2, 1, bias=False).double()
+    with torch.no_grad():
+        mean.weight.copy_(torch.tensor([[-0.6, -0.9]]))
+    obs = torch.tensor([[0.8, -0.2], [-0.5, 0.4], [0.3, 0.1]], dtype=torch.float64)
+    actions = torch.tensor([[0.7], [-0.2], [0.5]], dtype=torch.float64)  # inside [-1, 1]
+    zeta = torch.tensor([[0.01, -0.02], [0.03, 0.0], [-0.01, 0.02]], dtype=torch.float64)
+    next_obs = pm.model_step(obs, actions)[0] + zeta
+    sigma = 0.3
+    log_pi = torch.distributions.Normal(mean(obs), sigma).log_prob(actions).sum(-1).detach()
+    log_beta = log_pi - torch.log(torch.tensor([0.5, 2.0, 40.0], dtype=torch.float64))
+    return mean, obs, actions, next_obs, log_beta, sigma
+
+
+def test_importance_weights_are_the_truncated_ratio_of_the_stored_action():
+    mean, obs, actions, _, log_beta, sigma = _stored_transitions()
+    w = svg.importance_weights(mean, obs, actions, log_beta, sigma, clip=5.0)
+    assert torch.allclose(w, torch.tensor([0.5, 2.0, 5.0], dtype=torch.float64))
+    assert not w.requires_grad
+
+
+def test_svg1_gradient_at_a_stored_transition_is_the_derivative_through_the_real_action():
+    """On the linear point mass with V(s) = -s^T P s, the surrogate's value is that of the real
+    transition, w [r(s, a) + gamma V(s')], and its gradient in the gain K of mu(s) = K s is
+    w [dr/da + gamma dV/ds' df/da] s^T at the real action a and the real next state s'.  With fresh
+    policy noise (a^theta != a) or without the ratio w both would differ."""
+    mean, obs, actions, next_obs, log_beta, sigma = _stored_transitions()
+    gamma = 0.9
+    w = svg.importance_weights(mean, obs, actions, log_beta, sigma, clip=5.0)
+    loss = svg.svg1_actor_loss(mean, _LinearModel(), _quadratic_value, obs, actions, next_obs, sigma, gamma, w)
+
+    real = pm.model_step(obs, actions)[1] + gamma * _quadratic_value(next_obs)
+    assert torch.allclose(-loss, (w * real).mean())
+
+    (grad,) = torch.autograd.grad(-loss, mean.weight)
+    b = pm.MAX_FORCE * torch.tensor(pm.B, dtype=torch.float64)  # df/da, (2, 1)
+    dr_da = -2 * pm.R_WEIGHT * pm.MAX_FORCE**2 * actions  # (3, 1)
+    dv_ds = -2 * next_obs @ P_VALUE  # (3, 2), P symmetric
+    da = dr_da + gamma * dv_ds @ b  # (3, 1): d[r + gamma V(f + zeta)]/da at the real action
+    expected = (w[:, None] * da * obs).mean(0, keepdim=True)  # da/dK = s^T
+    assert torch.allclose(grad, expected, rtol=1e-10)
+    assert not torch.allclose(grad, (da * obs).mean(0, keepdim=True), rtol=1e-2)  # the ratio matters here
+
+
+def test_svg1_value_loss_is_the_importance_weighted_td_error():
+    value, target_value = torch.nn.Linear(2, 1).double(), torch.nn.Linear(2, 1).double()
+    v, v_target = (lambda s: value(s).squeeze(-1)), (lambda s: target_value(s).squeeze(-1))
+    obs, next_obs = torch.randn(4, 2, dtype=torch.float64), torch.randn(4, 2, dtype=torch.float64)
+    rewards = torch.tensor([1.0, -1.0, 0.5, 2.0], dtype=torch.float64)
+    terminated = torch.tensor([0.0, 1.0, 0.0, 0.0], dtype=torch.float64)
+    w = torch.tensor([0.5, 2.0, 1.0, 0.1], dtype=torch.float64)
+    loss = svg.svg1_value_loss(v, v_target, obs, rewards, next_obs, terminated, 0.9, w)
+    with torch.no_grad():
+        y = rewards + 0.9 * torch.tensor([1.0, 0.0, 1.0, 1.0], dtype=torch.float64) * v_target(next_obs)
+        expected = (w * (v(obs) - y) ** 2).mean()
+    assert torch.allclose(loss, expected)
+    loss.backward()
+    assert all(p.grad is None for p in target_value.parameters())  # the target is a constant
+
+
 def test_registered_under_their_names():
-    assert algos.get("svginf").train is svg.train_svginf
-    assert algos.get("svg0").DEFAULT_ENV == "Pendulum-v1"
+    assert algos.get("svginf") is svginf and algos.get("svg0") is svg0 and algos.get("svg1") is svg1
+    for module in (svg0, svg1):
+        assert module.DEFAULT_ENV == "Pendulum-v1" and module.Config().noise_sigma == 0.1
+    assert svginf.DEFAULT_ENV == "pgcourse/PointMass-v0"
     assert algos.get("ddpg").Config().total_steps == 30_000
 
 
@@ -94,8 +177,8 @@ def test_svginf_approaches_the_lqr_optimum():
     """4,000 steps of SVG(inf) bring the point mass within 20% of the LQR controller's return on
     the same 20 evaluation episodes (the untrained policy is about 4 times worse); checked on
     seeds 0-19."""
-    config = svg.InfConfig(total_steps=4_000, progress=False)
-    policy, _ = svg.train_svginf("pgcourse/PointMass-v0", config, seed=0)
+    config = svginf.Config(total_steps=4_000, progress=False)
+    policy, _ = svginf.train("pgcourse/PointMass-v0", config, seed=0)
     learned = evaluate("pgcourse/PointMass-v0", policy, 20, seed=123)
     lqr = evaluate("pgcourse/PointMass-v0", pm.lqr_policy(), 20, seed=123)
     assert learned > 1.2 * lqr

@@ -7,7 +7,8 @@ Every module defines a ``Config`` dataclass of documented defaults (a
 pandas DataFrame with one row per iteration (``iteration``, ``step``, ``mean_return``,
 ``wall_time``, losses and diagnostics, ``eval_return`` where evaluated).  The set-up, the loop's
 bookkeeping and the clean-up are :class:`pgcourse.algos.run.Run`'s; what the on-policy methods
-share is in :mod:`pgcourse.algos.onpolicy`.  ``ALGORITHMS`` maps the names the command line
+share is in :mod:`pgcourse.algos.onpolicy`, what the off-policy ones share in
+:mod:`pgcourse.algos.offpolicy`.  ``ALGORITHMS`` maps the names the command line
 accepts to those modules.
 """
 
@@ -21,10 +22,9 @@ _MODULES = {
     "trpo": "pgcourse.algos.trpo",
     "ppo": "pgcourse.algos.ppo",
     "ddpg": "pgcourse.algos.ddpg",
-    # the three SVGs share one module; "module:name" is an object with Config, train, DEFAULT_ENV
-    "svg0": "pgcourse.algos.svg:svg0",
-    "svg1": "pgcourse.algos.svg:svg1",
-    "svginf": "pgcourse.algos.svg:svginf",
+    "svg0": "pgcourse.algos.svg0",
+    "svg1": "pgcourse.algos.svg1",
+    "svginf": "pgcourse.algos.svginf",
 }
 
 
@@ -33,9 +33,7 @@ def get(name):
     if name not in _MODULES:
         known = ", ".join(sorted(_MODULES)) or "none yet"
         raise ValueError(f"unknown algorithm {name!r}; known algorithms: {known}")
-    module, _, attribute = _MODULES[name].partition(":")
-    module = importlib.import_module(module)
-    return getattr(module, attribute) if attribute else module
+    return importlib.import_module(_MODULES[name])
 
 
 ALGORITHMS = tuple(_MODULES)
