@@ -229,9 +229,9 @@ def test_logged_diagnostics_are_means_over_the_last_epochs_minibatches(monkeypat
     stats, _ = _update(ppo.Config(epochs=3, minibatch_size=64))
     assert len(recorded) == 12
     last_epoch = recorded[-4:]
-    for key in ("policy_loss", "value_loss", "approx_kl", "clip_fraction", "clip_active_fraction"):
+    for key in ("policy_loss", "value_loss", "approx_kl"):
         assert stats[key] == pytest.approx(np.mean([s[key] for s in last_epoch])), key
-    # the last epoch, not all of them nor the last minibatch: those differ here
-    assert stats["approx_kl"] != pytest.approx(np.mean([s["approx_kl"] for s in recorded]))
-    assert stats["clip_fraction"] != pytest.approx(recorded[-1]["clip_fraction"])
+        # the last epoch, not all of them nor the last minibatch: those differ here
+        assert stats[key] != pytest.approx(np.mean([s[key] for s in recorded])), key
+        assert stats[key] != pytest.approx(recorded[-1][key]), key
     assert recorded[0]["approx_kl"] == pytest.approx(0.0, abs=1e-6) and stats["approx_kl"] > 0

@@ -134,3 +134,35 @@ def test_every_algorithm_config_has_the_shared_fields():
         config = module.Config()
         assert isinstance(config, RunConfig)
         assert config.eval_every_steps == 0 and not hasattr(config, "eval_every")
+
+
+def test_log_takes_the_episode_statistics_of_the_batch():
+    from pgcourse.rollout import Batch
+
+    def batch(returns, lengths):
+        empty = np.zeros(0)
+        return Batch(obs=empty, actions=empty, rewards=empty, terminated=empty, truncated=empty,
+                     log_probs=empty, next_obs=empty, episode_returns=returns, episode_lengths=lengths)
+
+    with Run("test", "CartPole-v1", RunConfig(total_steps=10), seed=0) as run:
+        run.log({"loss": 1.0}, None, batch([10.0, 30.0], [12, 40]))
+        run.log({"loss": 2.0}, None, batch([], []))  # no episode finished in this batch
+        run.log({"loss": 3.0}, None)  # a loop without batches (off-policy) logs no episode columns
+        table = run.table()
+    assert table["mean_return"].iloc[0] == 20.0 and table["episodes"].iloc[0] == 2
+    assert np.isnan(table["mean_return"].iloc[1]) and table["episodes"].iloc[1] == 0
+    assert np.isnan(table["mean_return"].iloc[2]) and table["loss"].tolist() == [1.0, 2.0, 3.0]
+    assert list(table.columns[:4]) == ["iteration", "step", "mean_return", "loss"]
+
+
+def test_every_on_policy_module_has_one_shape():
+    import inspect
+
+    from pgcourse import algos
+
+    for name in ("reinforce", "vpg", "a2c", "trpo", "ppo"):
+        module = algos.get(name)
+        signature = inspect.signature(module.train)
+        assert list(signature.parameters) == ["env_id", "config", "seed"], name
+        assert isinstance(signature.parameters["config"].default, module.Config), name
+        assert signature.parameters["seed"].default == 0 and module.DEFAULT_ENV == "CartPole-v1", name

@@ -34,9 +34,8 @@ environment (:mod:`pgcourse.rollout`), and log pi is always of the unclipped sam
 What this PPO chooses, where the paper, Stable-Baselines3 (SB3, 2.x) and CleanRL (``ppo.py``,
 ``ppo_continuous_action.py``) differ or say nothing:
 
-* Advantages are standardised per minibatch (as SB3 and CleanRL do; the paper does not say),
-  with the population standard deviation of :func:`pgcourse.returns.normalize` (they use the
-  sample one; the two differ by a factor sqrt(n/(n-1)), 0.4% for 128 steps).
+* Advantages are standardised per minibatch, with the sample standard deviation, as SB3 and
+  CleanRL do (the paper does not say).
 * Gradients are clipped to norm 0.5 for each network separately; SB3 and CleanRL clip one norm
   over all parameters, the paper clips nothing.
 * Orthogonal initialisation only for the actor's last layer (gain 0.01, so that the policy
@@ -44,7 +43,7 @@ What this PPO chooses, where the paper, Stable-Baselines3 (SB3, 2.x) and CleanRL
   default.  SB3 and CleanRL initialise every layer orthogonally (gain sqrt(2) for hidden
   layers, 0.01 for the policy head, 1 for the value head).
 * Actor and critic are separate networks with separate step sizes (``lr``, ``value_lr``) in one
-  Adam; the paper's Atari agent shares a trunk.
+  Adam (the paper separates them on MuJoCo and shares a trunk on Atari).
 * No value clipping (SB3's default too; CleanRL clips the value loss by default).
 * No KL early stop by default: ``target_kl`` switches on SB3's rule (CleanRL's stops after a
   whole epoch instead).
@@ -52,9 +51,9 @@ What this PPO chooses, where the paper, Stable-Baselines3 (SB3, 2.x) and CleanRL
   continuous-action script normalises both).
 * The entropy term c_2 H of the paper's objective (section 5) is ``entropy_coef``, 0 by default
   (SB3's default; CleanRL's discrete script uses 0.01); a constant step size (CleanRL anneals it).
-* The logged ``policy_loss``, ``value_loss``, ``approx_kl``, ``clip_fraction`` and
-  ``clip_active_fraction`` are means over the minibatches of the last epoch, each measured
-  before its step.
+* The logged ``policy_loss``, ``value_loss`` and ``approx_kl`` are means over the minibatches of
+  the last epoch, each measured before its step; ``clip_fraction`` and ``clip_active_fraction``
+  are measured on the whole batch after the update (:func:`ppo_update`).
 """
 
 import dataclasses
@@ -117,7 +116,7 @@ class Config(RunConfig):
     """Stop an iteration's epochs at the first minibatch whose ``approx_kl`` (measured before its
     step) exceeds 1.5 target_kl, SB3's rule (None: never stop early, the paper's Algorithm 1)."""
     normalize_advantages: bool = True
-    """Standardise A_hat within each minibatch (:func:`pgcourse.returns.normalize`)."""
+    """Standardise A_hat within each minibatch."""
     max_grad_norm: float | None = 0.5
     """Clip each network's gradient to this norm (None: no clipping)."""
     hidden: tuple = (64, 64)
@@ -189,7 +188,8 @@ def clip_active_fraction(log_probs, old_log_probs, advantages, clip):
 
     A step outside the range on the other side (w_t > 1 + eps with A_t < 0, say) still has the
     gradient of w_t A_t, which pulls it back; :func:`clip_fraction` counts it, this does not.
-    ``advantages`` are the ones the loss uses (standardised, if it standardises them).
+    Only the signs of ``advantages`` matter: pass the A_t the loss used (standardised, if it
+    standardised them).
 
     Book: Chapter 8, section tr-ppo (the clipped objective and its gradient).
     """
@@ -203,14 +203,13 @@ def minibatch_loss(policy, critic, data, idx, advantages, value_targets, old_dis
 
     loss = -L^CLIP (or -(L^IS - beta KL)) + c_v (V_phi(s_t) - R_hat_t)^2 - c_2 H[pi_theta(.|s_t)],
     means over the minibatch.  The diagnostics are measured in this forward pass, before the
-    gradient step: ``policy_loss``, ``value_loss``, ``approx_kl``, ``clip_fraction``,
-    ``clip_active_fraction``.
+    gradient step: ``policy_loss``, ``value_loss``, ``approx_kl``.
     """
     dist = policy(data.obs[idx])
     log_probs, old_log_probs = dist.log_prob(data.actions[idx]), data.log_probs[idx]
     adv = advantages[idx]
     if config.normalize_advantages and len(idx) > 1:
-        adv = returns.normalize(adv)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     if config.objective == "clip":
         policy_loss = clipped_surrogate_loss(log_probs, old_log_probs, adv, config.clip)
     else:
@@ -218,24 +217,21 @@ def minibatch_loss(policy, critic, data, idx, advantages, value_targets, old_dis
         policy_loss = kl_penalty_loss(log_probs, old_log_probs, adv, kl, beta)
     value_loss = (critic(data.obs[idx]) - value_targets[idx]).pow(2).mean()
     loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * dist.entropy().mean()
-    with torch.no_grad():
-        stats = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
-                 "approx_kl": approx_kl(old_log_probs, log_probs).item(),
-                 "clip_fraction": clip_fraction(log_probs, old_log_probs, config.clip).item(),
-                 "clip_active_fraction": clip_active_fraction(log_probs, old_log_probs, adv, config.clip).item()}
+    stats = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
+             "approx_kl": approx_kl(old_log_probs, log_probs).item()}
     return loss, stats
 
 
 def ppo_update(policy, critic, optimizer, data, advantages, value_targets, config, beta, generator):
     """The epochs of minibatch steps on one flat torch batch ``data`` (T*N rows, ``Batch.flatten``).
 
-    Returns a dict of diagnostics: ``policy_loss``, ``value_loss``, ``approx_kl``,
-    ``clip_fraction`` and ``clip_active_fraction``, each the mean over the minibatches of the last
-    epoch that ran, measured before each minibatch's step (SB3 reports approx_kl so; it averages
-    its losses and clip fraction over all epochs); ``kl`` (exact mean KL(pi_old || pi_theta) over
-    the batch after the update, which drives beta) and ``entropy`` (over the batch, after the
-    update); ``gradient_steps``, the minibatch steps taken (fewer than epochs x minibatches when
-    ``target_kl`` stopped the update).
+    Returns a dict of diagnostics: ``policy_loss``, ``value_loss`` and ``approx_kl``, each the
+    mean over the minibatches of the last epoch that ran, measured before each minibatch's step
+    (SB3 reports approx_kl so; it averages its losses over all epochs); over the whole batch
+    after the update, ``kl`` (exact mean KL(pi_old || pi_theta), which drives beta),
+    ``clip_fraction``, ``clip_active_fraction`` (with A_hat standardised over the batch) and
+    ``entropy``; and ``gradient_steps``, the minibatch steps taken (fewer than epochs x
+    minibatches when ``target_kl`` stopped the update).
     """
     with torch.no_grad():
         old_dist = detached(policy(data.obs))
@@ -260,8 +256,12 @@ def ppo_update(policy, critic, optimizer, data, advantages, value_targets, confi
             break
     with torch.no_grad():
         dist = policy(data.obs)
+        log_probs = dist.log_prob(data.actions)
+        signs = returns.normalize(advantages) if config.normalize_advantages else advantages
         return {**{key: float(np.mean([s[key] for s in epoch_stats])) for key in epoch_stats[0]},
                 "kl": kl_divergence(old_dist, dist).mean().item(),
+                "clip_fraction": clip_fraction(log_probs, data.log_probs, config.clip).item(),
+                "clip_active_fraction": clip_active_fraction(log_probs, data.log_probs, signs, config.clip).item(),
                 "entropy": dist.entropy().mean().item(), "gradient_steps": steps}
 
 

@@ -27,11 +27,12 @@ As in :mod:`pgcourse.algos.vpg`, the advantages use V_phi fitted on earlier batc
 value function is refitted only afterwards.
 
 The line search accepts a step when the surrogate improves and the mean KL is at most delta,
-the rule of the paper's Appendix C, rather than on the ratio of the actual to the expected improvement (L(theta) - L(theta_old)) / g^T s
-that the authors' code also requires to exceed 0.1: that second guard, against a step the linear
-model mispredicts, adds a tuning constant while the KL check already keeps the step where the
-model is trusted; both numbers are logged (``improvement``, ``expected_improvement``), so the
-ratio can be read off every iteration.
+the rule of the paper's Appendix C, and not on the ratio of the actual to the expected
+improvement, (L(theta) - L(theta_old)) / g^T s > 0.1, of the authors' first code (``modular_rl``,
+which checks no KL): the KL test is kept because the radius is what the step was scaled to and
+the quadratic model can underestimate it, the ratio test dropped because it is a constant of its
+own whose rejected steps still improve the surrogate.  Both improvements are logged
+(``improvement``, ``expected_improvement``), so the ratio can be read off every iteration.
 """
 
 import dataclasses
