@@ -8,7 +8,11 @@ Two facts of gymnasium 1.x shape this module:
 
 * A vector environment resets a finished sub-environment on the *next* call to ``step``
   ("next-step autoreset"): that call ignores the action and returns the first observation of the
-  new episode with reward 0.  It is not a transition, and the collector does not record it.
+  new episode with reward 0.  It is not a transition, and the collector does not record it.  gymnasium's other mode,
+  same-step autoreset (``final_obs`` in ``infos``), would make every call a transition and this
+  masking unnecessary, but CartPole's numpy-vectorised env implements only next-step autoreset;
+  the ``SyncVectorEnv`` that same-step needs stepped CartPole-v1 3.4 times slower at 16 copies
+  and 8 times slower at 64 (random actions, on a loaded machine), so the collector keeps the mask.
 * ``terminated`` (the MDP reached a terminal state, V(s_{t+1}) = 0) and ``truncated`` (a time
   limit cut the episode, V(s_{t+1}) is not 0) are different.  Each transition keeps its real next
   observation ``next_obs`` -- the final observation when an episode ended -- so that a learner can

@@ -14,7 +14,7 @@
             while not run.done():
                 batch = run.collector.episodes(policy, config.episodes_per_batch)
                 ...                                   # the algorithm's update
-                run.log({"mean_return": ..., "policy_loss": ...}, policy)
+                run.log({"policy_loss": ...}, policy, batch)   # + mean_return, episodes
             return policy, run.table()
 
 Inside the ``with`` block torch runs single-threaded (the networks of this course are too small
