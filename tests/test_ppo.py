@@ -204,13 +204,18 @@ def test_entropy_coef_adds_minus_c2_times_the_mean_entropy_to_the_loss():
     assert (without - with_bonus).abs().max() > 1e-4
 
 
-def test_target_kl_stops_the_epochs_at_the_first_minibatch_that_went_too_far():
+def test_target_kl_stops_the_epochs_at_the_first_minibatch_that_went_too_far(monkeypatch):
     config = ppo.Config(epochs=4, minibatch_size=64)  # 256 steps: 4 minibatches per epoch
     stats, theta = _update(config)
     assert stats["gradient_steps"] == 16
-    # the first minibatch is measured before any step (w = 1, approx KL 0), the second after one
+    # the first minibatch is measured before any step (w = 1, approx KL 0), the second after one;
+    # that second one ends the update: no later epoch measures another minibatch
+    calls = []
+    minibatch_loss = ppo.minibatch_loss
+    monkeypatch.setattr(ppo, "minibatch_loss", lambda *args: calls.append(1) or minibatch_loss(*args))
     stats_stopped, theta_stopped = _update(dataclasses.replace(config, target_kl=1e-6))
     assert stats_stopped["gradient_steps"] == 1 and (theta - theta_stopped).abs().max() > 1e-4
+    assert len(calls) == 2
     # a target that is never reached changes nothing
     stats_loose, theta_loose = _update(dataclasses.replace(config, target_kl=10.0))
     assert stats_loose == stats and torch.equal(theta_loose, theta)
