@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 
 export PGCOURSE_QUIET := 1
 
-.PHONY: book test exercises grade bench clean
+.PHONY: book pdf test exercises grade bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,9 +17,16 @@ $(STAMP): pyproject.toml constraints.txt
 exercises: $(STAMP)
 	$(BIN)/pgcourse release
 
+# The chapters run in parallel and only when their code or the package changed
+# (book/_ext/parallel_execute.py); `make clean` starts from scratch.
 book: exercises
 	$(BIN)/jupyter-book build . -W --keep-going -n
 	@echo "The book is at $(CURDIR)/_build/html/index.html"
+
+# The whole book as one PDF, printed by Chromium from the one-page HTML build (no LaTeX).
+pdf: exercises
+	$(BIN)/jupyter-book build . -W --keep-going -n --builder custom --custom-builder singlehtml
+	$(BIN)/python scripts/book_pdf.py _build/singlehtml _build/pdf/pgcourse.pdf
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 --dist loadgroup --durations=15

@@ -7,6 +7,7 @@ logo: ""
 only_build_toc_files: true
 exclude_patterns:
   - ".venv/*"
+  - "node_modules/*"
   - "_build/*"
   - "solutions/*"
   - "exercises/*"
@@ -22,9 +23,11 @@ exclude_patterns:
   - "feedback/*"
   - "grading-out/*"
 
-# Every chapter runs its code at each build: the figures are always those of the current package.
+# A chapter runs its code whenever its code cells or the package changed: book/_ext/
+# parallel_execute.py keys jupyter-cache on both and runs the chapters that need it in parallel
+# before Sphinx reads them, so the figures are always those of the current package.
 execute:
-  execute_notebooks: force
+  execute_notebooks: cache
   timeout: 300
   allow_errors: false
   stderr_output: show
@@ -64,6 +67,7 @@ sphinx:
   # MathJax from a CDN).
   local_extensions:
     local_mathjax: book/_ext
+    parallel_execute: book/_ext
   config:
     bibtex_reference_style: author_year
     html_show_copyright: false

@@ -1,17 +1,25 @@
-"""Figures used throughout the book: learning curves, heat maps, variance plots.
+"""Figures used throughout the book: learning curves, heat maps, variance plots, animations.
 
 Every function draws on a matplotlib ``Axes`` (a new figure when ``ax`` is None) and returns
 it, so figures can be combined and styled further. Nothing here calls ``plt.show``: notebooks
 display the figure, scripts save it with ``ax.figure.savefig(...)``.
+
+Colours, line styles and markers come from the style in force: the book's
+(``book/matplotlibrc``) gives each line its own colour, line style and marker, so that no
+figure tells its lines apart by colour alone.
 """
 
 from __future__ import annotations
+
+import hashlib
+import html
+import re
 
 import numpy as np
 import pandas as pd
 from matplotlib import pyplot as plt
 
-__all__ = ["learning_curves", "heatmap", "variance_plot", "interpolate_seeds"]
+__all__ = ["learning_curves", "heatmap", "variance_plot", "interpolate_seeds", "animation"]
 
 SPREADS = ("std", "minmax", "iqr")
 
@@ -187,13 +195,14 @@ def variance_plot(
     xlabel="number of samples",
     ylabel="variance of the estimate",
     title=None,
-    marker="o",
+    marker=None,
 ):
     """Variance of estimators against the number of samples, on log-log axes.
 
     ``variances_by_label`` maps a label to one variance per entry of ``sample_sizes``. An
     estimator whose variance falls like 1/n shows as a line of slope -1; a constant factor
-    between two estimators shows as a vertical offset. Returns the Axes.
+    between two estimators shows as a vertical offset. ``marker`` (default: the style's, a
+    different one for each estimator) marks every sample size. Returns the Axes.
     """
     n = np.asarray(sample_sizes, dtype=float)
     if n.ndim != 1 or len(n) == 0 or np.any(n <= 0):
@@ -206,7 +215,10 @@ def variance_plot(
                 f"variances_by_label[{name!r}] has shape {variances.shape}, "
                 f"sample_sizes has shape {n.shape}"
             )
-        ax.plot(n, variances, marker=marker, label=name)
+        (line,) = ax.plot(n, variances, label=name)
+        line.set_markevery(None)  # a marker at every sample size, not the style's every tenth
+        if marker is not None:
+            line.set_marker(marker)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(xlabel)
@@ -215,3 +227,51 @@ def variance_plot(
         ax.set_title(title)
     ax.legend()
     return ax
+
+
+def animation(draw, n_frames, alt, fps=10, figsize=(4.0, 3.0)):
+    """An animation that plays in the built page, offline, under the reader's control.
+
+    Args:
+        draw: ``draw(ax, i)`` draws frame ``i`` on a cleared Axes (limits, labels, title
+            included: each frame is drawn from scratch).
+        n_frames: the number of frames.
+        alt: what the animation shows, for readers who cannot see it (the finding: "the pole
+            falls within 20 steps", not "an animation"); the frames' text alternative.
+        fps: frames per second when playing.
+        figsize: size in inches (drawn at 72 dpi).
+
+    Returns an ``IPython.display.HTML`` object: matplotlib's JavaScript player (``to_jshtml``)
+    with its frames embedded as PNG images, paused on the first frame until the reader presses
+    play, with buttons to play, pause and step through it and a slider. Three changes to what
+    matplotlib writes, for an offline and accessible page: the link to an icon font on a CDN
+    is dropped (the book's theme has the same icons), the frame image gets ``alt``, and the
+    slider gets a label.
+    """
+    from IPython.display import HTML
+    from matplotlib import animation as mpl_animation
+
+    if not alt or not alt.strip():
+        raise ValueError("an animation needs its text alternative, alt")
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be positive, got {n_frames}")
+    fig, ax = plt.subplots(figsize=figsize, dpi=72, layout="constrained")
+
+    def show(i):
+        ax.clear()
+        draw(ax, i)
+        return ()
+
+    show(0)
+    player = mpl_animation.FuncAnimation(fig, show, frames=n_frames, interval=1000 / fps)
+    page = player.to_jshtml(fps=fps, default_mode="loop")
+    plt.close(fig)  # the notebook shows the player, not the figure behind it
+    # matplotlib names the player's elements by a random id; one derived from the text keeps
+    # the page the same on every build (and two animations of one page apart).
+    random_id = re.search(r'id="_anim_img(\w+)"', page).group(1)
+    page = page.replace(random_id, hashlib.sha1(alt.encode()).hexdigest()[:16])
+    page = re.sub(r'<link rel="stylesheet"\s+href="https?://[^"]*font-awesome[^"]*">', "", page)
+    page = re.sub(r"<img id=", f'<img alt="{html.escape(alt, quote=True)}" id=', page, count=1)
+    page = re.sub(r'<input id="(_anim_slider\w*)" type="range"',
+                  r'<input id="\1" type="range" aria-label="frame"', page, count=1)
+    return HTML(page)

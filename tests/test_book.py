@@ -23,6 +23,7 @@ import concurrent.futures
 import functools
 import html
 import http.server
+import json
 import os
 import pathlib
 import re
@@ -300,8 +301,72 @@ BROWSER_ONLY = {"/favicon.ico"}
 LOCAL = urllib.request.build_opener(urllib.request.ProxyHandler({}))
 
 
+# The accessibility audit: axe-core, from the npm registry (package.json; `npm ci` installs it),
+# run inside each page in the same browser, on the WCAG 2.0/2.1 level A and AA rules.
+AXE = ROOT / "node_modules" / "axe-core" / "axe.min.js"
+AXE_URL = "/__axe__/axe.min.js"
+AXE_TAGS = ("wcag2a", "wcag2aa", "wcag21a", "wcag21aa")
+AXE_REPORT_ID = "axe-report"
+# Waits for the page to load and MathJax to typeset it (axe then audits the formulas as a
+# reader meets them), then writes the violations into the DOM as JSON for --dump-dom to carry.
+AXE_SNIPPET = f"""<script src="{AXE_URL}"></script>
+<script>
+window.addEventListener("load", async () => {{
+  let report;
+  try {{
+    if (window.MathJax && MathJax.startup && MathJax.startup.promise) await MathJax.startup.promise;
+    const results = await axe.run(document, {{
+      runOnly: {{type: "tag", values: {list(AXE_TAGS)!r}}}, resultTypes: ["violations"]}});
+    report = results.violations.map(v => ({{id: v.id, impact: v.impact, help: v.help,
+      nodes: v.nodes.map(n => n.target.join(" ") + " " + n.html.slice(0, 160))}}));
+  }} catch (error) {{ report = {{error: String(error)}}; }}
+  const out = document.createElement("script");
+  out.type = "application/json";
+  out.id = "{AXE_REPORT_ID}";
+  out.textContent = JSON.stringify(report);
+  document.documentElement.appendChild(out);
+}});
+</script>"""
+NO_AXE = "axe-core is not installed: run `npm ci` in the repository (.ci/run does this)"
+EXERCISES_URL = "/__exercises__/"
+
+
 class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
-    """Serves the site's files and records (path, status) of every request."""
+    """Serves the site's files and records (path, status) of every request.
+
+    Two additions for the accessibility audit, which never touch the built files: ``AXE_URL``
+    serves axe-core from ``node_modules/``, and a page asked for with the query ``?axe`` comes
+    with ``AXE_SNIPPET`` before its ``</body>``, which audits the page once it has loaded and
+    MathJax has typeset it. ``/__exercises__/NAME.html`` serves the exercise notebooks rendered
+    as Jupyter shows them (see the ``exercise_pages`` fixture).
+    """
+
+    def do_GET(self):
+        url = urllib.parse.urlsplit(self.path)
+        if url.path == AXE_URL:
+            return self._send(AXE.read_bytes() if AXE.is_file() else None, "text/javascript")
+        if url.path.startswith(EXERCISES_URL):
+            page = pathlib.Path(self.server.exercises) / url.path[len(EXERCISES_URL):]
+            html_file = page if page.is_file() else None
+        else:
+            html_file = pathlib.Path(self.directory) / url.path.lstrip("/")
+            if url.query != "axe" or not html_file.is_file() or html_file.suffix != ".html":
+                return super().do_GET()
+        if html_file is None:
+            return self._send(None, "")
+        text = html_file.read_text(encoding="utf-8")
+        if url.query == "axe":
+            text = text.replace("</body>", AXE_SNIPPET + "</body>", 1)
+        return self._send(text.encode("utf-8"), "text/html; charset=utf-8")
+
+    def _send(self, body, kind):
+        if body is None:
+            return self.send_error(404)
+        self.send_response(200)
+        self.send_header("Content-Type", kind)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
 
     def log_request(self, code="-", size="-"):
         self.server.requests.append((urllib.parse.urlsplit(self.path).path, int(code)))
@@ -311,12 +376,13 @@ class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
 
 
 @pytest.fixture(scope="module")
-def site_server(book):
+def site_server(book, exercise_pages):
     """The built site served over HTTP on 127.0.0.1 for the module; yields (base URL, server)."""
     _, site = book
     handler = functools.partial(_LoggingHandler, directory=str(site))
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     server.requests = []
+    server.exercises = str(exercise_pages)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     yield f"http://127.0.0.1:{server.server_address[1]}/", server
@@ -336,21 +402,25 @@ def _dump_dom(url, profile):
 
 @pytest.fixture(scope="module")
 def rendered(book, site_server, tmp_path_factory):
-    """({chapter: DOM after rendering}, [(path, status) the browser asked the server for]).
+    """({page: DOM after rendering}, [(path, status) the browser asked the server for]).
 
-    None without Chromium (each test that needs it then fails and says how to install it).
-    The pages are independent, so two browsers run at a time (the suite runs on 2 cores).
+    Every page of the table of contents and every exercise notebook (as ``__exercises__/NAME``),
+    each opened once, with the axe-core audit injected (its report is in the DOM, see
+    :func:`_axe_report`). None without Chromium (each test that needs it then fails and says
+    how to install it). The pages are independent, so two browsers run at a time (the suite
+    runs on 2 cores).
     """
     if CHROMIUM is None:
         return None
     base, server = site_server
     profiles = tmp_path_factory.mktemp("chromium")
-    chapters = [c for c in chapter_files() if (book[1] / f"{c}.html").exists()]
+    pages = [p for p in toc_files() if (book[1] / f"{p}.html").exists()]
+    pages += [f"{EXERCISES_URL.strip('/')}/{name}" for name in exercise_names()]
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
         doms = list(pool.map(
-            lambda c: _dump_dom(base + f"{c}.html", profiles / c.replace("/", "-")), chapters))
+            lambda p: _dump_dom(base + f"{p}.html?axe", profiles / p.replace("/", "-")), pages))
     # Copied now, before the tests make requests of their own.
-    return dict(zip(chapters, doms)), list(server.requests)
+    return dict(zip(pages, doms)), list(server.requests)
 
 
 def _rendered_page(rendered, chapter):
@@ -436,3 +506,98 @@ def test_browser_found_every_file_it_asked_for(rendered):
     failed = sorted({(path, status) for path, status in requests
                      if status >= 400 and path not in BROWSER_ONLY})
     assert not failed, f"files the rendered pages asked for and did not get (path, HTTP status): {failed[:10]}"
+
+
+# --- Accessibility: WCAG 2.1 AA -------------------------------------------------------------
+#
+# Every page of the book and every exercise notebook (rendered as Jupyter shows it, by
+# nbconvert's lab template) is audited in Chromium by axe-core with the WCAG 2.0 and 2.1 A and
+# AA rules, after MathJax has typeset it. axe cannot judge whether an image's alternative text
+# says anything; test_figures_have_meaningful_alt_text does that for the figures.
+
+def exercise_names():
+    """The released exercise notebooks, by name (``03-reinforce`` for exercises/03-reinforce/)."""
+    return sorted(p.stem for p in ROOT.glob("exercises/*/*.ipynb") if p.stem == p.parent.name)
+
+
+@pytest.fixture(scope="module")
+def exercise_pages(tmp_path_factory):
+    """A folder with each exercise notebook as HTML (``NAME.html``), as a student sees it."""
+    from nbconvert import HTMLExporter
+
+    out = tmp_path_factory.mktemp("exercises")
+    exporter = HTMLExporter(template_name="lab")
+    for name in exercise_names():
+        body, _ = exporter.from_filename(str(ROOT / "exercises" / name / f"{name}.ipynb"))
+        (out / f"{name}.html").write_text(body, encoding="utf-8")
+    return out
+
+
+def _axe_report(rendered, page):
+    """The violations axe found on ``page``: [{id, impact, help, nodes}]."""
+    if not AXE.is_file():
+        pytest.fail(NO_AXE)
+    if rendered is None:
+        pytest.fail(NO_CHROMIUM)
+    doms, _ = rendered
+    assert page in doms, f"{page} was not built"
+    found = BeautifulSoup(doms[page], "html.parser").find(id=AXE_REPORT_ID)
+    assert found is not None, f"{page}: axe-core did not report (did the page load?)"
+    report = json.loads(found.get_text())
+    assert not isinstance(report, dict), f"{page}: axe-core failed: {report.get('error')}"
+    return report
+
+
+def audited_pages():
+    return toc_files() + [f"{EXERCISES_URL.strip('/')}/{name}" for name in exercise_names()]
+
+
+@pytest.mark.parametrize("page", audited_pages())
+def test_page_meets_wcag_21_aa(rendered, page):
+    """No violation of any impact: what a rule flags, some reader cannot use."""
+    report = _axe_report(rendered, page)
+    found = [f"{v['impact']} {v['id']} ({v['help']}) on {len(v['nodes'])} element(s), e.g. {v['nodes'][:2]}"
+             for v in report]
+    assert not found, f"{page}: WCAG 2.1 AA violations found by axe-core:\n" + "\n".join(found)
+
+
+# Alternative texts that say nothing: a file name, a hash, or a word for "picture".
+EMPTY_ALT = re.compile(r"(\.(png|jpe?g|gif|svg|webp)\b)|([0-9a-f]{16,})|"
+                       r"^\s*(a |an |the )?(plot|figure|image|graph|chart|picture|output)s?\s*\.?\s*$",
+                       re.IGNORECASE)
+MIN_ALT_WORDS = 8
+
+
+def test_figures_have_meaningful_alt_text(book):
+    """Every image on every page has an alternative that states what it shows.
+
+    A figure a code cell makes takes its text from the cell's metadata::
+
+        ```{code-cell} ipython3
+        ---
+        mystnb:
+          image:
+            alt: "What the figure shows: the finding, in a sentence."
+        ---
+
+    myst-nb gives that text to every image the cell outputs, so a cell that shows two different
+    figures must be split in two (or draw them as panels of one figure). An image with no such
+    text gets its file name (a hash) as alternative, which a screen reader reads out.
+    """
+    _, site = book
+    problems, alts = [], {}
+    for page in sorted(site.rglob("*.html")):
+        name = str(page.relative_to(site))
+        for img in BeautifulSoup(page.read_text(encoding="utf-8"), "html.parser").find_all("img"):
+            src, alt = img.get("src", ""), " ".join((img.get("alt") or "").split())
+            if EMPTY_ALT.search(alt) or len(alt.split()) < MIN_ALT_WORDS:
+                problems.append(f"{name}: <img src={src}> has alt={alt!r}")
+                continue
+            target = (page.parent / urllib.parse.unquote(src.split("?")[0])).resolve()
+            content = target.read_bytes() if target.is_file() else src.encode()
+            alts.setdefault(alt, set()).add(content)
+    shared = [alt for alt, images in alts.items() if len(images) > 1]
+    assert not problems, (
+        f"{len(problems)} image(s) without an alternative text of at least {MIN_ALT_WORDS} words "
+        "that says what it shows:\n" + "\n".join(problems[:40]))
+    assert not shared, f"different figures share one alternative text: {shared[:5]}"

@@ -75,6 +75,10 @@ def test_build_job_tests_builds_and_uploads_the_site(workflow):
     upload_at = order.index("actions/upload-pages-artifact")
     assert test_at < book_at < upload_at, f"expected test, then book, then upload; got {order}"
 
+    pdf_at = next(i for i, c in enumerate(order) if isinstance(c, str) and re.search(r"\bmake pdf\b", c))
+    assert book_at < pdf_at < upload_at, f"the PDF must be made after the book and before the upload; got {order}"
+    assert "_build/html/" in order[pdf_at], "the PDF must be copied into the uploaded site"
+
     upload = steps(build)[upload_at]
     assert upload["with"]["path"].rstrip("/") == "_build/html", "the site jupyter-book builds is _build/html"
 

@@ -1,5 +1,6 @@
 # Publish the book on GitHub Pages: on every push to main, run the test suite, build the book
-# with every chapter executed, and deploy the static site in _build/html.
+# with every chapter executed, print it to a PDF, and deploy the static site in _build/html
+# with the PDF in it (pgcourse.pdf beside index.html).
 # (Settings > Pages > Source: "GitHub Actions" must be chosen once for the repository.)
 name: book
 
@@ -33,10 +34,16 @@ jobs:
           if ! command -v chromium >/dev/null; then
             sudo ln -s "$(command -v google-chrome)" /usr/local/bin/chromium
           fi
+      - name: The accessibility checker the book tests run (axe-core, package.json)
+        run: npm ci --no-audit --no-fund
       - name: Test
         run: make test
       - name: Build the book
         run: make book
+      - name: The book as one PDF, published beside the pages
+        run: |
+          make pdf
+          cp _build/pdf/pgcourse.pdf _build/html/pgcourse.pdf
       - uses: actions/upload-pages-artifact@v3
         with:
           path: _build/html
