@@ -68,6 +68,7 @@ sphinx:
   local_extensions:
     local_mathjax: book/_ext
     parallel_execute: book/_ext
+    accessible_pages: book/_ext
   config:
     bibtex_reference_style: author_year
     html_show_copyright: false

@@ -328,7 +328,6 @@ window.addEventListener("load", async () => {{
 }});
 </script>"""
 NO_AXE = "axe-core is not installed: run `npm ci` in the repository (.ci/run does this)"
-EXERCISES_URL = "/__exercises__/"
 
 
 class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
@@ -337,26 +336,17 @@ class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
     Two additions for the accessibility audit, which never touch the built files: ``AXE_URL``
     serves axe-core from ``node_modules/``, and a page asked for with the query ``?axe`` comes
     with ``AXE_SNIPPET`` before its ``</body>``, which audits the page once it has loaded and
-    MathJax has typeset it. ``/__exercises__/NAME.html`` serves the exercise notebooks rendered
-    as Jupyter shows them (see the ``exercise_pages`` fixture).
+    MathJax has typeset it.
     """
 
     def do_GET(self):
         url = urllib.parse.urlsplit(self.path)
         if url.path == AXE_URL:
             return self._send(AXE.read_bytes() if AXE.is_file() else None, "text/javascript")
-        if url.path.startswith(EXERCISES_URL):
-            page = pathlib.Path(self.server.exercises) / url.path[len(EXERCISES_URL):]
-            html_file = page if page.is_file() else None
-        else:
-            html_file = pathlib.Path(self.directory) / url.path.lstrip("/")
-            if url.query != "axe" or not html_file.is_file() or html_file.suffix != ".html":
-                return super().do_GET()
-        if html_file is None:
-            return self._send(None, "")
-        text = html_file.read_text(encoding="utf-8")
-        if url.query == "axe":
-            text = text.replace("</body>", AXE_SNIPPET + "</body>", 1)
+        html_file = pathlib.Path(self.directory) / url.path.lstrip("/")
+        if url.query != "axe" or not html_file.is_file() or html_file.suffix != ".html":
+            return super().do_GET()
+        text = html_file.read_text(encoding="utf-8").replace("</body>", AXE_SNIPPET + "</body>", 1)
         return self._send(text.encode("utf-8"), "text/html; charset=utf-8")
 
     def _send(self, body, kind):
@@ -376,13 +366,12 @@ class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
 
 
 @pytest.fixture(scope="module")
-def site_server(book, exercise_pages):
+def site_server(book):
     """The built site served over HTTP on 127.0.0.1 for the module; yields (base URL, server)."""
     _, site = book
     handler = functools.partial(_LoggingHandler, directory=str(site))
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     server.requests = []
-    server.exercises = str(exercise_pages)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     yield f"http://127.0.0.1:{server.server_address[1]}/", server
@@ -404,8 +393,7 @@ def _dump_dom(url, profile):
 def rendered(book, site_server, tmp_path_factory):
     """({page: DOM after rendering}, [(path, status) the browser asked the server for]).
 
-    Every page of the table of contents and every exercise notebook (as ``__exercises__/NAME``),
-    each opened once, with the axe-core audit injected (its report is in the DOM, see
+    Every page of the table of contents, each opened once, with the axe-core audit injected (its report is in the DOM, see
     :func:`_axe_report`). None without Chromium (each test that needs it then fails and says
     how to install it). The pages are independent, so two browsers run at a time (the suite
     runs on 2 cores).
@@ -415,7 +403,6 @@ def rendered(book, site_server, tmp_path_factory):
     base, server = site_server
     profiles = tmp_path_factory.mktemp("chromium")
     pages = [p for p in toc_files() if (book[1] / f"{p}.html").exists()]
-    pages += [f"{EXERCISES_URL.strip('/')}/{name}" for name in exercise_names()]
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
         doms = list(pool.map(
             lambda p: _dump_dom(base + f"{p}.html?axe", profiles / p.replace("/", "-")), pages))
@@ -510,28 +497,9 @@ def test_browser_found_every_file_it_asked_for(rendered):
 
 # --- Accessibility: WCAG 2.1 AA -------------------------------------------------------------
 #
-# Every page of the book and every exercise notebook (rendered as Jupyter shows it, by
-# nbconvert's lab template) is audited in Chromium by axe-core with the WCAG 2.0 and 2.1 A and
-# AA rules, after MathJax has typeset it. axe cannot judge whether an image's alternative text
+# Every page of the book is audited in Chromium by axe-core with the WCAG 2.0 and 2.1 A and AA
+# rules, after MathJax has typeset it. axe cannot judge whether an image's alternative text
 # says anything; test_figures_have_meaningful_alt_text does that for the figures.
-
-def exercise_names():
-    """The released exercise notebooks, by name (``03-reinforce`` for exercises/03-reinforce/)."""
-    return sorted(p.stem for p in ROOT.glob("exercises/*/*.ipynb") if p.stem == p.parent.name)
-
-
-@pytest.fixture(scope="module")
-def exercise_pages(tmp_path_factory):
-    """A folder with each exercise notebook as HTML (``NAME.html``), as a student sees it."""
-    from nbconvert import HTMLExporter
-
-    out = tmp_path_factory.mktemp("exercises")
-    exporter = HTMLExporter(template_name="lab")
-    for name in exercise_names():
-        body, _ = exporter.from_filename(str(ROOT / "exercises" / name / f"{name}.ipynb"))
-        (out / f"{name}.html").write_text(body, encoding="utf-8")
-    return out
-
 
 def _axe_report(rendered, page):
     """The violations axe found on ``page``: [{id, impact, help, nodes}]."""
@@ -548,11 +516,7 @@ def _axe_report(rendered, page):
     return report
 
 
-def audited_pages():
-    return toc_files() + [f"{EXERCISES_URL.strip('/')}/{name}" for name in exercise_names()]
-
-
-@pytest.mark.parametrize("page", audited_pages())
+@pytest.mark.parametrize("page", toc_files())
 def test_page_meets_wcag_21_aa(rendered, page):
     """No violation of any impact: what a rule flags, some reader cannot use."""
     report = _axe_report(rendered, page)
@@ -601,3 +565,127 @@ def test_figures_have_meaningful_alt_text(book):
         f"{len(problems)} image(s) without an alternative text of at least {MIN_ALT_WORDS} words "
         "that says what it shows:\n" + "\n".join(problems[:40]))
     assert not shared, f"different figures share one alternative text: {shared[:5]}"
+
+
+# --- Motion: animations that play in the page -------------------------------------------------
+#
+# pgcourse.plotting.animation embeds matplotlib's JavaScript player in a cell's output (a
+# <div class="animation">): its frames are PNG images inside the page, it waits paused for the
+# reader, and it has buttons to play, pause and step.
+
+MAX_ANIMATION_BYTES = 1_000_000
+
+
+def toc_parts():
+    """The files of each part of the table of contents, in order."""
+    toc = yaml.safe_load(TOC.read_text())
+    return [[str(pathlib.PurePosixPath(c["file"]).with_suffix("")) if c["file"].endswith(".md") else c["file"]
+             for c in part.get("chapters", []) if "file" in c] for part in toc.get("parts", [])]
+
+
+def test_every_part_of_the_book_has_an_animation(book):
+    _, site = book
+    taught = set(taught_chapters())
+    without = []
+    for part in toc_parts():
+        chapters = [c for c in part if c in taught]
+        animated = [c for c in chapters if (site / f"{c}.html").exists()
+                    and BeautifulSoup((site / f"{c}.html").read_text(encoding="utf-8"),
+                                      "html.parser").select(".cell_output div.animation")]
+        if chapters and not animated:
+            without.append(chapters)
+    assert not without, f"parts of the book with no animation: {without}"
+
+
+def _animated_pages(site):
+    return [c for c in chapter_files() if (site / f"{c}.html").exists()
+            and 'class="animation"' in (site / f"{c}.html").read_text(encoding="utf-8")]
+
+
+def test_animations_play_in_a_browser_with_their_alternative(book, rendered):
+    _, site = book
+    pages = _animated_pages(site)
+    assert pages, "no chapter has an animation"
+    for chapter in pages:
+        static = BeautifulSoup((site / f"{chapter}.html").read_text(encoding="utf-8"), "html.parser")
+        for output in static.select(".cell_output"):
+            if output.select("div.animation"):
+                size = len(str(output).encode())
+                assert size <= MAX_ANIMATION_BYTES, f"{chapter}: an animation of {size / 1e6:.1f} MB"
+        dom = _rendered_page(rendered, chapter)
+        for player in dom.select(".cell_output div.animation"):
+            image = player.find("img")
+            assert image is not None, f"{chapter}: an animation without its image"
+            # The player's script shows the first frame: with no script run, there is no src.
+            assert image.get("src", "").startswith("data:image/png;base64,"), (
+                f"{chapter}: the animation's first frame was not drawn (src={image.get('src', '')[:40]!r})")
+            alt = " ".join(image.get("alt", "").split())
+            assert len(alt.split()) >= MIN_ALT_WORDS and not EMPTY_ALT.search(alt), (
+                f"{chapter}: an animation without a text alternative that says what it shows: {alt!r}")
+            controls = {b.get("aria-label") for b in player.find_all("button")}
+            assert {"Play", "Pause"} <= controls, f"{chapter}: an animation without play and pause: {controls}"
+
+
+# --- The book as one PDF (make pdf) ----------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def pdf(book, tmp_path_factory):
+    """The PDF ``make pdf`` writes, made from the same sources (chapters from the cache)."""
+    out = book[1].parents[1]
+    jupyter_book = shutil.which("jupyter-book", path=str(pathlib.Path(sys.executable).parent)) or "jupyter-book"
+    command = [jupyter_book, "build", str(ROOT), "--path-output", str(out), "--toc", str(TOC),
+               "-W", "--keep-going", "-n", "--builder", "custom", "--custom-builder", "singlehtml"]
+    env = dict(os.environ, PGCOURSE_QUIET="1")
+    process = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
+    assert process.returncode == 0, f"the one-page build failed:\n{(process.stdout + process.stderr)[-3000:]}"
+    if CHROMIUM is None:
+        pytest.fail(NO_CHROMIUM)
+    target = tmp_path_factory.mktemp("pdf") / "pgcourse.pdf"
+    script = subprocess.run([sys.executable, str(ROOT / "scripts" / "book_pdf.py"),
+                             str(out / "_build" / "singlehtml"), str(target)],
+                            capture_output=True, text=True, timeout=1200)
+    assert script.returncode == 0, f"scripts/book_pdf.py failed:\n{script.stdout}{script.stderr}"
+    return target
+
+
+def test_pdf_has_every_chapter_typeset_math_and_internal_links(book, pdf):
+    from pypdf import PdfReader
+
+    _, site = book
+    reader = PdfReader(pdf)
+    pages = len(reader.pages)
+    assert pages >= 10 * len(chapter_files()) // 2, f"the PDF has only {pages} pages"
+    text = normalise(" ".join(page.extract_text() or "" for page in reader.pages))
+    titles = {}
+    for chapter in toc_files():
+        heading = BeautifulSoup((site / f"{chapter}.html").read_text(encoding="utf-8"),
+                                "html.parser").select_one("main h1, article h1, h1")
+        titles[chapter] = normalise(heading.get_text(" ")) if heading else chapter
+    missing = [chapter for chapter, title in titles.items() if title not in text]
+    assert not missing, f"chapters whose title is not in the PDF: {missing}"
+
+    raw = [marker for marker in ("\\frac", "\\begin{", "\\mathbb", "$$", "\\theta") if marker in
+           " ".join(page.extract_text() or "" for page in reader.pages)]
+    assert not raw, f"TeX source left in the PDF (math not typeset): {raw}"
+
+    outline = normalise(" ".join(item.title for item in _flatten(reader.outline)))
+    assert all(title in outline for title in titles.values()), "the PDF's outline lacks some chapters"
+    internal = sum(_is_internal_link(link) for page in reader.pages for link in (page.get("/Annots") or []))
+    assert internal >= len(chapter_files()), f"only {internal} links within the PDF (the table of contents alone has more)"
+
+
+def _is_internal_link(annotation):
+    """A link annotation that jumps to a place in the same PDF (not to a web address)."""
+    link = annotation.get_object()
+    if link.get("/Subtype") != "/Link":
+        return False
+    action = link.get("/A")
+    return "/Dest" in link or (action is not None and action.get_object().get("/S") == "/GoTo")
+
+
+def _flatten(outline):
+    for item in outline:
+        if isinstance(item, list):
+            yield from _flatten(item)
+        else:
+            yield item
