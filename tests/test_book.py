@@ -14,7 +14,19 @@ temporary directory (never the repository's ``_build/``) and then checks that
 * the chapters render in a browser with no network: served from 127.0.0.1 and opened in
   headless Chromium (Debian package ``chromium``), every formula is typeset by MathJax without
   error, no raw TeX is left, the figures of the code cells are there and the exercise notebook
-  downloads.
+  downloads;
+* every page meets WCAG 2.1 AA as axe-core (``npm ci`` installs it from ``package.json``) judges
+  it in that browser, with no violation of any impact;
+* every image has a text alternative that says what it shows: for a figure made by a code cell
+  it is set in the cell's metadata, ``mystnb: image: alt: "..."``, which myst-nb gives to every
+  image of the cell's output (so a cell shows one figure; several panels are one figure);
+* every part of the book has an animation (``pgcourse.plotting.animation``), which plays in the
+  browser, is at most 1 MB, has play and pause buttons and its text alternative;
+* ``make pdf``'s route (the one-page build printed by Chromium, ``scripts/book_pdf.py``) gives a
+  PDF with every chapter, an outline, typeset math and links within the document.
+
+The chapters are executed by ``book/_ext/parallel_execute.py`` (in parallel, cached on their
+code and the package); a build after ``make book`` on the same sources re-executes nothing.
 
 Set ``PGCOURSE_BOOK_TOC`` to another table of contents to build and check only some pages.
 """
