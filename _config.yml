@@ -28,7 +28,9 @@ exclude_patterns:
 # before Sphinx reads them, so the figures are always those of the current package.
 execute:
   execute_notebooks: cache
-  timeout: 300
+  # Per cell. Generous: with two chapters running at once on a loaded machine, a cell that
+  # re-runs a cached experiment has been seen to take over 300 s.
+  timeout: 1200
   allow_errors: false
   stderr_output: show
 

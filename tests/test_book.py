@@ -327,10 +327,15 @@ window.addEventListener("load", async () => {{
   let report;
   try {{
     if (window.MathJax && MathJax.startup && MathJax.startup.promise) await MathJax.startup.promise;
-    const results = await axe.run(document, {{
-      runOnly: {{type: "tag", values: {list(AXE_TAGS)!r}}}, resultTypes: ["violations"]}});
-    report = results.violations.map(v => ({{id: v.id, impact: v.impact, help: v.help,
-      nodes: v.nodes.map(n => n.target.join(" ") + " " + n.html.slice(0, 160))}}));
+    report = [];
+    // Both colour themes of the book (the reader's choice, kept in data-theme).
+    for (const theme of ["light", "dark"]) {{
+      document.documentElement.dataset.theme = theme;
+      const results = await axe.run(document, {{
+        runOnly: {{type: "tag", values: {list(AXE_TAGS)!r}}}, resultTypes: ["violations"]}});
+      report.push(...results.violations.map(v => ({{id: v.id, impact: v.impact, theme: theme,
+        help: v.help, nodes: v.nodes.map(n => n.target.join(" ") + " " + n.html.slice(0, 160))}})));
+    }}
   }} catch (error) {{ report = {{error: String(error)}}; }}
   const out = document.createElement("script");
   out.type = "application/json";
@@ -463,6 +468,10 @@ def test_chapter_math_is_typeset_in_a_browser(book, rendered, chapter):
         f"e.g. {untypeset[:3]}")
     errors = [(tex, problems) for tex, e in zip(sources, shown) if (problems := _math_errors(e))]
     assert not errors, f"{chapter}: MathJax errors (TeX, message): {errors[:5]}"
+    # What a screen reader reads: MathJax's hidden MathML copy of each formula.
+    unspoken = [tex for tex, e in zip(sources, shown) if e.select_one("mjx-assistive-mml math") is None]
+    assert not unspoken, (
+        f"{chapter}: {len(unspoken)} formulas without assistive MathML for screen readers, e.g. {unspoken[:3]}")
 
     # No TeX left in the text a reader sees (code, where `$` and backslashes are at home, aside).
     for element in dom.select("mjx-container, pre, code, script, style, textarea"):
@@ -530,10 +539,11 @@ def _axe_report(rendered, page):
 
 @pytest.mark.parametrize("page", toc_files())
 def test_page_meets_wcag_21_aa(rendered, page):
-    """No violation of any impact: what a rule flags, some reader cannot use."""
+    """No violation of any impact, in the light and in the dark theme: what a rule flags, some
+    reader cannot use."""
     report = _axe_report(rendered, page)
-    found = [f"{v['impact']} {v['id']} ({v['help']}) on {len(v['nodes'])} element(s), e.g. {v['nodes'][:2]}"
-             for v in report]
+    found = [f"{v['impact']} {v['id']} ({v['help']}) in the {v['theme']} theme on {len(v['nodes'])} "
+             f"element(s), e.g. {v['nodes'][:2]}" for v in report]
     assert not found, f"{page}: WCAG 2.1 AA violations found by axe-core:\n" + "\n".join(found)
 
 
