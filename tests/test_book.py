@@ -400,7 +400,8 @@ def site_server(book):
 def _dump_dom(url, profile):
     """The DOM of ``url`` after its scripts ran, as headless Chromium serialises it."""
     command = [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom", url]
-    process = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    # Generous: MathJax and two axe runs on a long page take minutes on a loaded machine.
+    process = subprocess.run(command, capture_output=True, text=True, timeout=600)
     if process.returncode != 0 or "<body" not in process.stdout:
         raise RuntimeError(f"chromium failed on {url} (exit {process.returncode}): {process.stderr[-2000:]}")
     return process.stdout
