@@ -206,3 +206,28 @@ def test_figures_save_headless(tmp_path):
     ax = learning_curves({"a": [history([0, 1, 2], [0, 1, 2])]})
     ax.figure.savefig(tmp_path / "curve.png")
     assert (tmp_path / "curve.png").stat().st_size > 0
+
+
+def _dot(ax, i):
+    ax.plot([i], [i], "o")
+    ax.set(xlim=(0, 3), ylim=(0, 3))
+
+
+def test_animation_is_offline_and_described():
+    from pgcourse.plotting import animation
+
+    alt = "A dot moves up the diagonal from the origin in three steps."
+    page = animation(_dot, 3, alt=alt).data
+    assert f'<img alt="{alt}"' in page                     # the frames' text alternative
+    assert page.count("data:image/png;base64,") == 3       # one embedded frame per step
+    assert "http://" not in page and "https://" not in page  # nothing to fetch from elsewhere
+    assert 'type="range" aria-label="frame"' in page       # the slider has a name
+    assert 'aria-label="Pause"' in page                    # and the player can be paused
+    assert page == animation(_dot, 3, alt=alt).data        # the same page on every build
+
+
+def test_animation_needs_its_alternative():
+    from pgcourse.plotting import animation
+
+    with pytest.raises(ValueError, match="alt"):
+        animation(_dot, 3, alt="  ")
