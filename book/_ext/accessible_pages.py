@@ -24,6 +24,20 @@ FIXES = (
     ("aria-deprecated-role",
      re.compile(r'role="doc-biblioentry"'),
      'role="listitem"'),
+    # label-content-name-mismatch (serious): myst-nb names the toggle of a hidden cell "Toggle
+    # hidden content" while it shows "Show code cell source"; without the label, the visible
+    # text is its name.
+    ("label-content-name-mismatch",
+     re.compile(r'<summary aria-label="Toggle hidden content">'),
+     "<summary>"),
+    # scrollable-region-focusable (serious): a code block or an output wider than the page
+    # scrolls, and a keyboard user can scroll it only if it can take the focus.
+    ("scrollable-region-focusable",
+     re.compile(r'<pre(?![^>]*tabindex)(?=[\s>])'),
+     '<pre tabindex="0"'),
+    ("scrollable-region-focusable",
+     re.compile(r'<div class="output text_html"(?![^>]*tabindex)'),
+     '<div class="output text_html" tabindex="0"'),
 )
 
 
