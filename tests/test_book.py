@@ -14,7 +14,19 @@ temporary directory (never the repository's ``_build/``) and then checks that
 * the chapters render in a browser with no network: served from 127.0.0.1 and opened in
   headless Chromium (Debian package ``chromium``), every formula is typeset by MathJax without
   error, no raw TeX is left, the figures of the code cells are there and the exercise notebook
-  downloads.
+  downloads;
+* every page meets WCAG 2.1 AA as axe-core (``npm ci`` installs it from ``package.json``) judges
+  it in that browser, with no violation of any impact;
+* every image has a text alternative that says what it shows: for a figure made by a code cell
+  it is set in the cell's metadata, ``mystnb: image: alt: "..."``, which myst-nb gives to every
+  image of the cell's output (so a cell shows one figure; several panels are one figure);
+* every part of the book has an animation (``pgcourse.plotting.animation``), which plays in the
+  browser, is at most 1 MB, has play and pause buttons and its text alternative;
+* ``make pdf``'s route (the one-page build printed by Chromium, ``scripts/book_pdf.py``) gives a
+  PDF with every chapter, an outline, typeset math and links within the document.
+
+The chapters are executed by ``book/_ext/parallel_execute.py`` (in parallel, cached on their
+code and the package); a build after ``make book`` on the same sources re-executes nothing.
 
 Set ``PGCOURSE_BOOK_TOC`` to another table of contents to build and check only some pages.
 """
@@ -23,6 +35,7 @@ import concurrent.futures
 import functools
 import html
 import http.server
+import json
 import os
 import pathlib
 import re
@@ -300,8 +313,67 @@ BROWSER_ONLY = {"/favicon.ico"}
 LOCAL = urllib.request.build_opener(urllib.request.ProxyHandler({}))
 
 
+# The accessibility audit: axe-core, from the npm registry (package.json; `npm ci` installs it),
+# run inside each page in the same browser, on the WCAG 2.0/2.1 level A and AA rules.
+AXE = ROOT / "node_modules" / "axe-core" / "axe.min.js"
+AXE_URL = "/__axe__/axe.min.js"
+AXE_TAGS = ("wcag2a", "wcag2aa", "wcag21a", "wcag21aa")
+AXE_REPORT_ID = "axe-report"
+# Waits for the page to load and MathJax to typeset it (axe then audits the formulas as a
+# reader meets them), then writes the violations into the DOM as JSON for --dump-dom to carry.
+AXE_SNIPPET = f"""<script src="{AXE_URL}"></script>
+<script>
+window.addEventListener("load", async () => {{
+  let report;
+  try {{
+    if (window.MathJax && MathJax.startup && MathJax.startup.promise) await MathJax.startup.promise;
+    report = [];
+    // Both colour themes of the book (the reader's choice, kept in data-theme).
+    for (const theme of ["light", "dark"]) {{
+      document.documentElement.dataset.theme = theme;
+      const results = await axe.run(document, {{
+        runOnly: {{type: "tag", values: {list(AXE_TAGS)!r}}}, resultTypes: ["violations"]}});
+      report.push(...results.violations.map(v => ({{id: v.id, impact: v.impact, theme: theme,
+        help: v.help, nodes: v.nodes.map(n => n.target.join(" ") + " " + n.html.slice(0, 160))}})));
+    }}
+  }} catch (error) {{ report = {{error: String(error)}}; }}
+  const out = document.createElement("script");
+  out.type = "application/json";
+  out.id = "{AXE_REPORT_ID}";
+  out.textContent = JSON.stringify(report);
+  document.documentElement.appendChild(out);
+}});
+</script>"""
+NO_AXE = "axe-core is not installed: run `npm ci` in the repository (.ci/run does this)"
+
+
 class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
-    """Serves the site's files and records (path, status) of every request."""
+    """Serves the site's files and records (path, status) of every request.
+
+    Two additions for the accessibility audit, which never touch the built files: ``AXE_URL``
+    serves axe-core from ``node_modules/``, and a page asked for with the query ``?axe`` comes
+    with ``AXE_SNIPPET`` before its ``</body>``, which audits the page once it has loaded and
+    MathJax has typeset it.
+    """
+
+    def do_GET(self):
+        url = urllib.parse.urlsplit(self.path)
+        if url.path == AXE_URL:
+            return self._send(AXE.read_bytes() if AXE.is_file() else None, "text/javascript")
+        html_file = pathlib.Path(self.directory) / url.path.lstrip("/")
+        if url.query != "axe" or not html_file.is_file() or html_file.suffix != ".html":
+            return super().do_GET()
+        text = html_file.read_text(encoding="utf-8").replace("</body>", AXE_SNIPPET + "</body>", 1)
+        return self._send(text.encode("utf-8"), "text/html; charset=utf-8")
+
+    def _send(self, body, kind):
+        if body is None:
+            return self.send_error(404)
+        self.send_response(200)
+        self.send_header("Content-Type", kind)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
 
     def log_request(self, code="-", size="-"):
         self.server.requests.append((urllib.parse.urlsplit(self.path).path, int(code)))
@@ -328,7 +400,8 @@ def site_server(book):
 def _dump_dom(url, profile):
     """The DOM of ``url`` after its scripts ran, as headless Chromium serialises it."""
     command = [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom", url]
-    process = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    # Generous: MathJax and two axe runs on a long page take minutes on a loaded machine.
+    process = subprocess.run(command, capture_output=True, text=True, timeout=600)
     if process.returncode != 0 or "<body" not in process.stdout:
         raise RuntimeError(f"chromium failed on {url} (exit {process.returncode}): {process.stderr[-2000:]}")
     return process.stdout
@@ -336,21 +409,23 @@ def _dump_dom(url, profile):
 
 @pytest.fixture(scope="module")
 def rendered(book, site_server, tmp_path_factory):
-    """({chapter: DOM after rendering}, [(path, status) the browser asked the server for]).
+    """({page: DOM after rendering}, [(path, status) the browser asked the server for]).
 
-    None without Chromium (each test that needs it then fails and says how to install it).
-    The pages are independent, so two browsers run at a time (the suite runs on 2 cores).
+    Every page of the table of contents, each opened once, with the axe-core audit injected (its report is in the DOM, see
+    :func:`_axe_report`). None without Chromium (each test that needs it then fails and says
+    how to install it). The pages are independent, so two browsers run at a time (the suite
+    runs on 2 cores).
     """
     if CHROMIUM is None:
         return None
     base, server = site_server
     profiles = tmp_path_factory.mktemp("chromium")
-    chapters = [c for c in chapter_files() if (book[1] / f"{c}.html").exists()]
+    pages = [p for p in toc_files() if (book[1] / f"{p}.html").exists()]
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
         doms = list(pool.map(
-            lambda c: _dump_dom(base + f"{c}.html", profiles / c.replace("/", "-")), chapters))
+            lambda p: _dump_dom(base + f"{p}.html?axe", profiles / p.replace("/", "-")), pages))
     # Copied now, before the tests make requests of their own.
-    return dict(zip(chapters, doms)), list(server.requests)
+    return dict(zip(pages, doms)), list(server.requests)
 
 
 def _rendered_page(rendered, chapter):
@@ -394,6 +469,10 @@ def test_chapter_math_is_typeset_in_a_browser(book, rendered, chapter):
         f"e.g. {untypeset[:3]}")
     errors = [(tex, problems) for tex, e in zip(sources, shown) if (problems := _math_errors(e))]
     assert not errors, f"{chapter}: MathJax errors (TeX, message): {errors[:5]}"
+    # What a screen reader reads: MathJax's hidden MathML copy of each formula.
+    unspoken = [tex for tex, e in zip(sources, shown) if e.select_one("mjx-assistive-mml math") is None]
+    assert not unspoken, (
+        f"{chapter}: {len(unspoken)} formulas without assistive MathML for screen readers, e.g. {unspoken[:3]}")
 
     # No TeX left in the text a reader sees (code, where `$` and backslashes are at home, aside).
     for element in dom.select("mjx-container, pre, code, script, style, textarea"):
@@ -436,3 +515,200 @@ def test_browser_found_every_file_it_asked_for(rendered):
     failed = sorted({(path, status) for path, status in requests
                      if status >= 400 and path not in BROWSER_ONLY})
     assert not failed, f"files the rendered pages asked for and did not get (path, HTTP status): {failed[:10]}"
+
+
+# --- Accessibility: WCAG 2.1 AA -------------------------------------------------------------
+#
+# Every page of the book is audited in Chromium by axe-core with the WCAG 2.0 and 2.1 A and AA
+# rules, after MathJax has typeset it. axe cannot judge whether an image's alternative text
+# says anything; test_figures_have_meaningful_alt_text does that for the figures.
+
+def _axe_report(rendered, page):
+    """The violations axe found on ``page``: [{id, impact, help, nodes}]."""
+    if not AXE.is_file():
+        pytest.fail(NO_AXE)
+    if rendered is None:
+        pytest.fail(NO_CHROMIUM)
+    doms, _ = rendered
+    assert page in doms, f"{page} was not built"
+    found = BeautifulSoup(doms[page], "html.parser").find(id=AXE_REPORT_ID)
+    assert found is not None, f"{page}: axe-core did not report (did the page load?)"
+    report = json.loads(found.get_text())
+    assert not isinstance(report, dict), f"{page}: axe-core failed: {report.get('error')}"
+    return report
+
+
+@pytest.mark.parametrize("page", toc_files())
+def test_page_meets_wcag_21_aa(rendered, page):
+    """No violation of any impact, in the light and in the dark theme: what a rule flags, some
+    reader cannot use."""
+    report = _axe_report(rendered, page)
+    found = [f"{v['impact']} {v['id']} ({v['help']}) in the {v['theme']} theme on {len(v['nodes'])} "
+             f"element(s), e.g. {v['nodes'][:2]}" for v in report]
+    assert not found, f"{page}: WCAG 2.1 AA violations found by axe-core:\n" + "\n".join(found)
+
+
+# Alternative texts that say nothing: a file name, a hash, or a word for "picture".
+EMPTY_ALT = re.compile(r"(\.(png|jpe?g|gif|svg|webp)\b)|([0-9a-f]{16,})|"
+                       r"^\s*(a |an |the )?(plot|figure|image|graph|chart|picture|output)s?\s*\.?\s*$",
+                       re.IGNORECASE)
+MIN_ALT_WORDS = 8
+
+
+def test_figures_have_meaningful_alt_text(book):
+    """Every image on every page has an alternative that states what it shows.
+
+    A figure a code cell makes takes its text from the cell's metadata::
+
+        ```{code-cell} ipython3
+        ---
+        mystnb:
+          image:
+            alt: "What the figure shows: the finding, in a sentence."
+        ---
+
+    myst-nb gives that text to every image the cell outputs, so a cell that shows two different
+    figures must be split in two (or draw them as panels of one figure). An image with no such
+    text gets its file name (a hash) as alternative, which a screen reader reads out.
+    """
+    _, site = book
+    problems, alts = [], {}
+    for page in sorted(site.rglob("*.html")):
+        name = str(page.relative_to(site))
+        for img in BeautifulSoup(page.read_text(encoding="utf-8"), "html.parser").find_all("img"):
+            src, alt = img.get("src", ""), " ".join((img.get("alt") or "").split())
+            if EMPTY_ALT.search(alt) or len(alt.split()) < MIN_ALT_WORDS:
+                problems.append(f"{name}: <img src={src}> has alt={alt!r}")
+                continue
+            target = (page.parent / urllib.parse.unquote(src.split("?")[0])).resolve()
+            content = target.read_bytes() if target.is_file() else src.encode()
+            alts.setdefault(alt, set()).add(content)
+    shared = [alt for alt, images in alts.items() if len(images) > 1]
+    assert not problems, (
+        f"{len(problems)} image(s) without an alternative text of at least {MIN_ALT_WORDS} words "
+        "that says what it shows:\n" + "\n".join(problems[:40]))
+    assert not shared, f"different figures share one alternative text: {shared[:5]}"
+
+
+# --- Motion: animations that play in the page -------------------------------------------------
+#
+# pgcourse.plotting.animation embeds matplotlib's JavaScript player in a cell's output (a
+# <div class="animation">): its frames are PNG images inside the page, it waits paused for the
+# reader, and it has buttons to play, pause and step.
+
+MAX_ANIMATION_BYTES = 1_000_000
+
+
+def toc_parts():
+    """The files of each part of the table of contents, in order."""
+    toc = yaml.safe_load(TOC.read_text())
+    return [[str(pathlib.PurePosixPath(c["file"]).with_suffix("")) if c["file"].endswith(".md") else c["file"]
+             for c in part.get("chapters", []) if "file" in c] for part in toc.get("parts", [])]
+
+
+def test_every_part_of_the_book_has_an_animation(book):
+    _, site = book
+    taught = set(taught_chapters())
+    without = []
+    for part in toc_parts():
+        chapters = [c for c in part if c in taught]
+        animated = [c for c in chapters if (site / f"{c}.html").exists()
+                    and BeautifulSoup((site / f"{c}.html").read_text(encoding="utf-8"),
+                                      "html.parser").select(".cell_output div.animation")]
+        if chapters and not animated:
+            without.append(chapters)
+    assert not without, f"parts of the book with no animation: {without}"
+
+
+def _animated_pages(site):
+    return [c for c in chapter_files() if (site / f"{c}.html").exists()
+            and 'class="animation"' in (site / f"{c}.html").read_text(encoding="utf-8")]
+
+
+def test_animations_play_in_a_browser_with_their_alternative(book, rendered):
+    _, site = book
+    pages = _animated_pages(site)
+    assert pages, "no chapter has an animation"
+    for chapter in pages:
+        static = BeautifulSoup((site / f"{chapter}.html").read_text(encoding="utf-8"), "html.parser")
+        for output in static.select(".cell_output"):
+            if output.select("div.animation"):
+                size = len(str(output).encode())
+                assert size <= MAX_ANIMATION_BYTES, f"{chapter}: an animation of {size / 1e6:.1f} MB"
+        dom = _rendered_page(rendered, chapter)
+        for player in dom.select(".cell_output div.animation"):
+            image = player.find("img")
+            assert image is not None, f"{chapter}: an animation without its image"
+            # The player's script shows the first frame: with no script run, there is no src.
+            assert image.get("src", "").startswith("data:image/png;base64,"), (
+                f"{chapter}: the animation's first frame was not drawn (src={image.get('src', '')[:40]!r})")
+            alt = " ".join(image.get("alt", "").split())
+            assert len(alt.split()) >= MIN_ALT_WORDS and not EMPTY_ALT.search(alt), (
+                f"{chapter}: an animation without a text alternative that says what it shows: {alt!r}")
+            controls = {b.get("aria-label") for b in player.find_all("button")}
+            assert {"Play", "Pause"} <= controls, f"{chapter}: an animation without play and pause: {controls}"
+
+
+# --- The book as one PDF (make pdf) ----------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def pdf(book, tmp_path_factory):
+    """The PDF ``make pdf`` writes, made from the same sources (chapters from the cache)."""
+    out = book[1].parents[1]
+    jupyter_book = shutil.which("jupyter-book", path=str(pathlib.Path(sys.executable).parent)) or "jupyter-book"
+    command = [jupyter_book, "build", str(ROOT), "--path-output", str(out), "--toc", str(TOC),
+               "-W", "--keep-going", "-n", "--builder", "custom", "--custom-builder", "singlehtml"]
+    env = dict(os.environ, PGCOURSE_QUIET="1")
+    process = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
+    assert process.returncode == 0, f"the one-page build failed:\n{(process.stdout + process.stderr)[-3000:]}"
+    if CHROMIUM is None:
+        pytest.fail(NO_CHROMIUM)
+    target = tmp_path_factory.mktemp("pdf") / "pgcourse.pdf"
+    script = subprocess.run([sys.executable, str(ROOT / "scripts" / "book_pdf.py"),
+                             str(out / "_build" / "singlehtml"), str(target)],
+                            capture_output=True, text=True, timeout=1200)
+    assert script.returncode == 0, f"scripts/book_pdf.py failed:\n{script.stdout}{script.stderr}"
+    return target
+
+
+def test_pdf_has_every_chapter_typeset_math_and_internal_links(book, pdf):
+    from pypdf import PdfReader
+
+    _, site = book
+    reader = PdfReader(pdf)
+    pages = len(reader.pages)
+    assert pages >= 10 * len(chapter_files()) // 2, f"the PDF has only {pages} pages"
+    text = normalise(" ".join(page.extract_text() or "" for page in reader.pages))
+    titles = {}
+    for chapter in toc_files():
+        heading = BeautifulSoup((site / f"{chapter}.html").read_text(encoding="utf-8"),
+                                "html.parser").select_one("main h1, article h1, h1")
+        titles[chapter] = normalise(heading.get_text(" ")) if heading else chapter
+    missing = [chapter for chapter, title in titles.items() if title not in text]
+    assert not missing, f"chapters whose title is not in the PDF: {missing}"
+
+    raw = [marker for marker in ("\\frac", "\\begin{", "\\mathbb", "$$", "\\theta") if marker in
+           " ".join(page.extract_text() or "" for page in reader.pages)]
+    assert not raw, f"TeX source left in the PDF (math not typeset): {raw}"
+
+    outline = normalise(" ".join(item.title for item in _flatten(reader.outline)))
+    assert all(title in outline for title in titles.values()), "the PDF's outline lacks some chapters"
+    internal = sum(_is_internal_link(link) for page in reader.pages for link in (page.get("/Annots") or []))
+    assert internal >= len(chapter_files()), f"only {internal} links within the PDF (the table of contents alone has more)"
+
+
+def _is_internal_link(annotation):
+    """A link annotation that jumps to a place in the same PDF (not to a web address)."""
+    link = annotation.get_object()
+    if link.get("/Subtype") != "/Link":
+        return False
+    action = link.get("/A")
+    return "/Dest" in link or (action is not None and action.get_object().get("/S") == "/GoTo")
+
+
+def _flatten(outline):
+    for item in outline:
+        if isinstance(item, list):
+            yield from _flatten(item)
+        else:
+            yield item
