@@ -3,9 +3,17 @@
 Every check fails with a message that says what is wrong and what to fix, and never prints the
 expected values of a hidden test.  :func:`call_own` is how a test makes sure that a graded
 function is the student's own work and not a call into the reference package.
+
+**Each mistake costs its own points once.**  A test of a function that uses another graded
+function (a training loop that calls the student's loss, an update that calls the student's
+estimator) would otherwise lose its points for a mistake that an earlier test already charged.
+So a test cell that passes ends with ``checks.passed("name")``, and a test that uses the function
+``name`` runs inside :func:`stand_ins`, which puts the reference in its place for the duration of
+that test when ``name`` did not pass its own test (and says so in the test's output).
 """
 
 import contextlib
+import functools
 import inspect
 import pathlib
 import sys
@@ -77,25 +85,36 @@ def gradient_check(f, grad_f, x, eps=1e-6, rtol=1e-4, atol=1e-6, name="gradient"
 
 
 @contextlib.contextmanager
-def case(description):
-    """Label the checks inside as the hidden test of one case, described in words.
+def case(description, hints=None, hidden=True):
+    """Label the checks inside as the test of one case, described in words.
 
     Any failure inside becomes an ``AssertionError`` whose first line (all the feedback shows)
-    starts with ``hidden test, <description>:``, followed by the check's own message, or by the
-    name and message of the error the student's code raised.  The test's source and expected
-    values are never part of it::
+    starts with ``hidden test, <description>:`` (``<description>:`` for a visible test,
+    ``hidden=False``), followed by the check's own message, or by the name and message of the
+    error the student's code raised.  The test's source and expected values are never part of it::
 
         with checks.case("an unfinished last episode"):
             checks.assert_close(reward_to_go(r, 0.9, ends), expected, "reward_to_go")
+
+    ``hints`` maps a piece of an error message to advice appended to it, for errors whose own
+    words do not point at the mistake (PyTorch's "does not require grad" from a second derivative
+    taken without ``create_graph=True``).
     """
+    prefix = f"hidden test, {description}" if hidden else description
     try:
         yield
     except AssertionError as err:
-        raise AssertionError(f"hidden test, {description}: {_one_line(err)}") from None
+        raise AssertionError(f"{prefix}: {_with_hint(_one_line(err), hints)}") from None
     except Exception as err:  # noqa: BLE001 - the student's code may raise anything
-        raise AssertionError(
-            f"hidden test, {description}: your code raised {type(err).__name__}: {_one_line(err)}"
-        ) from None
+        message = _with_hint(f"{type(err).__name__}: {_one_line(err)}", hints)
+        raise AssertionError(f"{prefix}: your code raised {message}") from None
+
+
+def _with_hint(message, hints):
+    for fragment, hint in (hints or {}).items():
+        if fragment in message:
+            return f"{message} ({hint})"
+    return message
 
 
 def _one_line(err):
@@ -128,14 +147,18 @@ def _code_objects(obj, seen=None):
     return set()
 
 
+# how many stand-ins (see ``stand_ins``) are running: the reference they call is not the student's doing
+_standing_in = 0
+
+
 @contextlib.contextmanager
 def _watch_calls(code_objects, hits):
-    """Record into ``hits`` every call that enters one of ``code_objects``."""
+    """Record into ``hits`` (callee, caller) for every call that enters one of ``code_objects``."""
     previous = sys.getprofile()
 
     def profiler(frame, event, arg):
-        if event == "call" and frame.f_code in code_objects:
-            hits.append(frame.f_code)
+        if event == "call" and frame.f_code in code_objects and not _standing_in:
+            hits.append((frame.f_code, frame.f_back.f_code if frame.f_back else None))
 
     sys.setprofile(profiler)
     try:
@@ -150,7 +173,10 @@ def call_own(student_fn, *args, forbidden=(), **kwargs):
     ``forbidden`` lists reference functions, classes or modules of ``pgcourse`` that the exercise
     asks the student to write themselves.  If any of them runs during the call, however it was
     reached (an import alias, a wrapper, a copy of the function object), the test fails and says
-    so: delegating to the reference earns nothing for that part.
+    so: delegating to the reference earns nothing for that part.  The message names the
+    student's function that made the call (not the given code that called it), e.g.
+    "polyak_update calls the reference" when a given training loop calls a delegating
+    ``polyak_update``.
     """
     if not callable(student_fn):
         raise AssertionError(f"{student_fn!r} is not a function: define it in the answer cell above.")
@@ -159,10 +185,78 @@ def call_own(student_fn, *args, forbidden=(), **kwargs):
     with _watch_calls(watched, hits):
         result = student_fn(*args, **kwargs)
     if hits:
-        used = sorted({f"{pathlib.Path(c.co_filename).stem}.{c.co_qualname}" for c in hits})
-        name = getattr(student_fn, "__name__", "your function")
+        used = sorted({f"{pathlib.Path(c.co_filename).stem}.{c.co_qualname}" for c, _ in hits})
+        callers = sorted({caller.co_name for _, caller in hits if caller is not None
+                          and caller not in watched and caller.co_filename != __file__
+                          and not caller.co_name.startswith("<")})
+        name = " and ".join(callers) or getattr(student_fn, "__name__", "your function")
         raise AssertionError(
             f"{name} calls the reference implementation (pgcourse: {', '.join(used)}). "
             "This exercise asks you to write it yourself; this part earns no points."
         )
     return result
+
+
+# --- each mistake costs its own points once ------------------------------------------------------
+
+_passed = set()
+
+
+def passed(name):
+    """Record that the graded function ``name`` passed its own test (the last line of that test cell).
+
+    A test cell stops at its first failed check, so the line is reached only when every check of
+    the cell, visible and hidden, passed.
+    """
+    _passed.add(name)
+
+
+def _stand_in(reference):
+    """``reference`` wrapped so that :func:`call_own` does not count its calls as the student's."""
+
+    @functools.wraps(reference)
+    def stand_in(*args, **kwargs):
+        global _standing_in
+        _standing_in += 1
+        try:
+            return reference(*args, **kwargs)
+        finally:
+            _standing_in -= 1
+
+    del stand_in.__wrapped__  # call_own must not see through it to the reference
+    return stand_in
+
+
+@contextlib.contextmanager
+def stand_ins(namespace, references, keep_one=True):
+    """Within the block, each function of ``references`` that did not pass its own test is the reference.
+
+    ``namespace`` is the notebook's ``globals()``; ``references`` maps the names of graded
+    functions the test uses to the reference implementations.  A name not recorded by
+    :func:`passed` (its test failed, timed out or was not run) is bound to its reference for the
+    duration of the block, so that the test scores the rest of the student's code and the mistake
+    costs its points once; the test prints which functions were replaced.  With ``keep_one`` (for a
+    test whose only student code is the functions in ``references``), a test whose every function
+    would be replaced fails instead: nothing of the student's is left to test, and a blank notebook
+    must not earn the points.  Everything is put back afterwards.
+    """
+    replaced = [name for name in references if name not in _passed]
+    if keep_one and references and len(replaced) == len(references):
+        raise AssertionError(
+            f"{', '.join(replaced)} did not pass {'its' if len(replaced) == 1 else 'their'} own test, so none "
+            "of your functions is left for this test to run; it scores 0. Fix the tests above first.")
+    missing = object()  # a name the student never defined is removed again afterwards
+    saved = {name: namespace.get(name, missing) for name in replaced}
+    if replaced:
+        print(f"{', '.join(replaced)} did not pass {'its' if len(replaced) == 1 else 'their'} own test: this test "
+              "uses the reference in its place (a mistake costs its points once).")
+    try:
+        for name in replaced:
+            namespace[name] = _stand_in(references[name])
+        yield replaced
+    finally:
+        for name, value in saved.items():
+            if value is missing:
+                namespace.pop(name, None)
+            else:
+                namespace[name] = value

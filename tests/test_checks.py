@@ -97,3 +97,61 @@ def test_assert_close_says_check_the_sign_for_a_negated_result():
     with pytest.raises(AssertionError) as info:
         checks.assert_close(np.array([1.0, 2.0]), np.array([-1.0, 3.0]), "g")
     assert "sign" not in str(info.value)
+
+
+def test_case_adds_the_hint_for_an_error_whose_words_do_not_point_at_the_mistake():
+    hints = {"does not require grad": "create the graph of the first derivative"}
+    with pytest.raises(AssertionError, match=r"^hidden test, a Gaussian policy: your code raised RuntimeError: element 0 "
+                       r"of tensors does not require grad \(create the graph of the first derivative\)$"):
+        with checks.case("a Gaussian policy", hints=hints):
+            raise RuntimeError("element 0 of tensors does not require grad")
+    with pytest.raises(AssertionError, match=r"^a visible case: your code raised KeyError: 'x'$"):
+        with checks.case("a visible case", hints=hints, hidden=False):
+            raise KeyError("x")
+
+
+def own_polyak(x):
+    return reference(x)
+
+
+def given_loop(update, x):
+    return update(x) + 1
+
+
+def test_call_own_names_the_students_function_that_delegates_not_the_given_code_calling_it():
+    with pytest.raises(AssertionError, match=r"^own_polyak calls the reference"):
+        checks.call_own(given_loop, own_polyak, 3, forbidden=(reference,))
+    with pytest.raises(AssertionError, match=r"^reference calls the reference"):  # the reference itself, aliased
+        checks.call_own(reference, 3, forbidden=(reference,))
+
+
+@pytest.fixture
+def fresh_passes(monkeypatch):
+    monkeypatch.setattr(checks, "_passed", set())
+
+
+def test_stand_ins_replace_only_what_failed_its_own_test_and_put_it_back(fresh_passes, capsys):
+    wrong_loss, own_update = (lambda x: -x), (lambda x: 10 * x)
+    namespace = {"loss": wrong_loss, "update": own_update}
+    checks.passed("update")
+    with checks.stand_ins(namespace, {"loss": reference, "update": Reference().method}) as replaced:
+        assert replaced == ["loss"]
+        assert namespace["loss"](4) == 8 and namespace["update"] is own_update
+        # the stand-in's use of the reference is not the student's: call_own lets it through
+        assert checks.call_own(lambda x: namespace["loss"](x), 4, forbidden=(reference,)) == 8
+    assert namespace["loss"] is wrong_loss
+    assert "loss did not pass its own test" in capsys.readouterr().out
+
+
+def test_stand_ins_leave_nothing_to_test_when_every_function_failed(fresh_passes):
+    namespace = {"loss": None}
+    with pytest.raises(AssertionError, match="scores 0"):
+        with checks.stand_ins(namespace, {"loss": reference}):
+            pass
+    with checks.stand_ins(namespace, {"loss": reference}, keep_one=False):  # the test runs other own code
+        assert namespace["loss"](1) == 2
+    assert namespace == {"loss": None}
+    namespace = {}
+    with checks.stand_ins(namespace, {"loss": reference}, keep_one=False):
+        assert namespace["loss"](1) == 2
+    assert namespace == {}  # a name the student never defined stays undefined
