@@ -14,7 +14,14 @@ survivors pay for the training cells.
     python benchmarks/mutation.py                      # every assignment, kill rate per assignment
     python benchmarks/mutation.py 03-reinforce -v      # one assignment, every mutant's verdict
     python benchmarks/mutation.py --solutions DIR      # another copy of solutions/ (e.g. an old one)
+    python benchmarks/mutation.py 09-pathwise --skip test_learns
+        # the tests on fixed inputs alone: which mistakes they catch without the training run
+    python benchmarks/mutation.py 08-trust-regions --submissions DIR --only 0,5 --correct 2
+        # no sweep: write mutants 0 and 5 and two unmutated copies as a class of students in DIR,
+        # to grade with `pgcourse grade DIR --assignment 08-trust-regions` as the grader would
 """
+
+import re
 
 import argparse
 import contextlib
@@ -251,6 +258,96 @@ MUTANTS = {
         ("make_potential", "return np.arange(m + n + 1) / (m + n)", "return np.arange(m + n + 1) / 18",
          "tuned to the default chain only"),
     ],
+    "08-trust-regions": [
+        ("conjugate_gradient", "alpha = rr / (p @ Ap)", "alpha = rr / (p @ p)", "step size without A"),
+        ("conjugate_gradient", "p = r + (rr_new / rr) * p", "p = r", "steepest descent (no conjugation)"),
+        ("conjugate_gradient", "r = r - alpha * Ap", "r = r + alpha * Ap", "residual sign"),
+        ("conjugate_gradient", "        if rr < tol:\n            break\n", "", "tolerance ignored"),
+        ("conjugate_gradient", "x = x + alpha * p", "x = x + alpha * r", "step along the residual"),
+        ("fisher_vector_product", "Categorical(logits=dist.logits.detach())", "Categorical(logits=dist.logits)",
+         "categorical old distribution not detached"),
+        ("fisher_vector_product", "base.scale.detach()", "base.scale", "Gaussian old scale not detached"),
+        ("fisher_vector_product", "grads = torch.autograd.grad(kl, params, create_graph=True)",
+         "grads = torch.autograd.grad(kl, params, retain_graph=True)", "no create_graph"),
+        ("fisher_vector_product", " + damping * v", "", "damping ignored"),
+        ("fisher_vector_product", "kl_divergence(old, dist).mean()", "kl_divergence(old, dist).sum()",
+         "KL summed over states"),
+        ("fisher_vector_product", "kl_divergence(old, dist)", "kl_divergence(dist, old)", "KL the other way round",
+         "the Hessian of KL(pi_theta || pi_old) at theta_old is the same Fisher matrix"),
+        ("clipped_surrogate_loss", "-torch.min(", "-torch.max(", "clip with max"),
+        ("clipped_surrogate_loss", "torch.exp(log_probs - old_log_probs.detach())", "torch.exp(log_probs)",
+         "ratio without the old log-probabilities"),
+        ("clipped_surrogate_loss", "old_log_probs.detach())", "old_log_probs)", "old log-probabilities not detached"),
+        ("clipped_surrogate_loss", "* adv).mean()", "* adv).sum()", "sum instead of mean"),
+        ("clipped_surrogate_loss", "torch.clamp(w, 1 - clip, 1 + clip) * adv", "torch.clamp(w, 1 - clip, 1 + clip)",
+         "clipped term without the advantage"),
+        ("update_beta", "if kl > 1.5 * kl_target:\n        return beta * 2.0\n    if kl < kl_target / 1.5:",
+         "if kl < kl_target / 1.5:\n        return beta * 2.0\n    if kl > 1.5 * kl_target:", "beta thresholds swapped"),
+        ("update_beta", "return beta * 2.0", "return beta * 1.5", "beta changed by x1.5 instead of x2"),
+        ("update_beta", "kl > 1.5 * kl_target", "kl > kl_target", "no tolerance band"),
+        ("ppo_update", "            adv = (adv - adv.mean()) / (adv.std() + 1e-8)\n", "", "no advantage standardisation"),
+        ("ppo_update", "(adv - adv.mean()) / (adv.std() + 1e-8)", "adv / (adv.std() + 1e-8)", "mean not subtracted"),
+        ("ppo_update", "        for idx in torch.randperm(len(obs)).chunk(minibatches):\n            adv = advantages[idx]\n"
+         "            adv = (adv - adv.mean()) / (adv.std() + 1e-8)\n",
+         "        whole = (advantages - advantages.mean()) / (advantages.std() + 1e-8)\n"
+         "        for idx in torch.randperm(len(obs)).chunk(minibatches):\n            adv = whole[idx]\n",
+         "standardised over the whole batch"),
+        ("ppo_update", "> clip).float().mean()", "<= clip).float().mean()", "clip fraction inside the range"),
+        ("ppo_update", " + 0.5 * value_loss", "", "no value loss"),
+        ("ppo_update", " + 0.5 * value_loss", " + value_loss", "value loss not weighted by 0.5"),
+        ("ppo_update", "for _ in range(epochs):", "for _ in range(1):", "one epoch"),
+        ("ppo_update", "torch.randperm(len(obs)).chunk(minibatches)", "torch.randperm(len(obs)).chunk(2)",
+         "two minibatches whatever asked"),
+        ("ppo_update", "torch.randperm(len(obs)).chunk(minibatches)", "torch.arange(len(obs)).chunk(minibatches)",
+         "no shuffle"),
+        ("ppo_update", "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, clip)",
+         "clipped_surrogate_loss(log_probs, torch.zeros_like(log_probs), adv, clip)",
+         "ratio without the old log-probabilities"),
+        ("ppo_update", "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, clip)",
+         "clipped_surrogate_loss(log_probs, log_probs.detach(), adv, clip)", "old log-probabilities recomputed"),
+        ("ppo_update", "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, clip)",
+         "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, 0.2)", "clip radius fixed at 0.2"),
+        ("ppo_update", "            torch.nn.utils.clip_grad_norm_(critic.parameters(), 0.5)\n", "",
+         "critic's gradient not clipped"),
+        ("ppo_update", "            torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)\n", "",
+         "policy's gradient not clipped"),
+        ("ppo_update", "            optimizer.zero_grad()\n", "", "gradients never zeroed"),
+        ("ppo_update", "    for _ in range(epochs):\n        fractions = []", "    fractions = []\n    for _ in range(epochs):",
+         "clip fraction over all epochs"),
+        ("ppo_update", "w = torch.exp(log_probs - old_log_probs[idx])", "w = torch.exp(log_probs)",
+         "clip fraction of exp(log pi)"),
+    ],
+    "09-pathwise": [
+        ("reparameterized_gradient", "log_std.exp() * z", "log_std * z", "log sigma used as sigma"),
+        ("reparameterized_gradient", "f(obs, actions).mean()", "f(obs, actions).sum()", "sum instead of mean"),
+        ("reparameterized_gradient", "mean_net(obs) + log_std.exp() * z", "mean_net(obs).detach() + log_std.exp() * z",
+         "mean detached"),
+        ("reparameterized_gradient", "params = [*mean_net.parameters(), log_std]", "params = [log_std, *mean_net.parameters()]",
+         "log_std first"),
+        ("critic_targets", "gamma * (1.0 - terminated) * next_q", "gamma * (1.0 - terminated) * (1.0 - truncated) * next_q",
+         "a truncation stops the bootstrap"),
+        ("critic_targets", "gamma * (1.0 - terminated) * next_q", "gamma * next_q", "termination ignored"),
+        ("critic_targets", "target_critic(next_obs, target_actor(next_obs))", "target_critic(next_obs, next_obs[:, :1])",
+         "next action not from the target actor"),
+        ("critic_targets", "rewards + gamma *", "gamma *", "reward dropped"),
+        ("actor_update", "        optimizer.zero_grad()\n", "", "no zero_grad"),
+        ("actor_update", "loss = -critic(obs, actor(obs)).mean()", "loss = critic(obs, actor(obs)).mean()", "sign"),
+        ("actor_update", "    finally:\n        critic.requires_grad_(True)\n", "    finally:\n        pass\n",
+         "critic left frozen"),
+        ("actor_update", "        optimizer.step()\n", "", "no step"),
+        ("actor_update", "p_target.mul_(1 - xi).add_(xi * p)", "p_target.mul_(xi).add_((1 - xi) * p)", "Polyak xi swapped"),
+        ("actor_update", "p_target.mul_(1 - xi).add_(xi * p)", "p_target.copy_(p)", "hard target update"),
+        ("actor_update", "    with torch.no_grad():\n        for p_target",
+         "    with torch.enable_grad():\n        for p_target", "Polyak update recording gradients"),
+        ("actor_update", "    with torch.no_grad():\n        for p_target, p in zip(target.parameters(), source.parameters()):\n"
+         "            p_target.mul_(1 - xi).add_(xi * p)",
+         "    pgcourse.policies.polyak_update(target, source, xi)", "Polyak update delegated to the reference"),
+        ("rollout_return", "total = total + reward", "total = reward", "last reward only"),
+        ("rollout_return", "sigma * z[t]", "sigma * z[0]", "first noise every step"),
+        ("rollout_return", "model_step(state, action, w[t])", "model_step(state, action, 0 * w[t])", "dynamics noise dropped"),
+        ("rollout_return", "        total = total + reward\n", "        total = total + reward\n        state = state.detach()\n",
+         "no gradient through the state"),
+    ],
 }
 
 
@@ -273,6 +370,18 @@ ALTERNATIVES = {
         ("surrogate_loss", "-(log_probs * psi.detach()).mean()",
          "-torch.dot(log_probs.reshape(-1), psi.detach().reshape(-1).to(log_probs.dtype)) / log_probs.numel()",
          "a dot product"),
+    ],
+    "08-trust-regions": [
+        ("ppo_update", "adv.std() + 1e-8", "adv.std(correction=0) + 1e-8", "population std"),
+        ("ppo_update", "torch.randperm(len(obs)).chunk(minibatches)",
+         "torch.randperm(len(obs)).split(-(-len(obs) // minibatches))", "split into ceil(n / minibatches)"),
+        ("ppo_update", "            with torch.no_grad():\n                w = torch.exp(log_probs - old_log_probs[idx])\n"
+         "                fractions.append(((w - 1).abs() > clip).float().mean().item())",
+         "            fractions.append((torch.exp(log_probs.detach() - old_log_probs[idx]) - 1).abs().gt(clip).double().mean())",
+         "clip fraction as a tensor mean, then float"),
+    ],
+    "09-pathwise": [
+        ("actor_update", "    critic.requires_grad_(False)\n    try:", "    try:", "critic not frozen"),
     ],
 }
 
@@ -328,6 +437,28 @@ def run_cells(cells, workdir):
     return "survived", "", ""
 
 
+def write_submissions(name, solutions, folder, indices, n_correct=1):
+    """Each chosen mutant of ``name`` as a student's notebook in ``folder/<student>/<name>/``.
+
+    The student is named after the mistake (``m07-no-value-loss``); ``n_correct`` students hand in
+    the instructor notebook unchanged (``correct-1``, ...).  The test cells stay in the notebook,
+    as in a real submission: the grader restores them from its gradebook anyway.
+    """
+    path = notebook_path(solutions, name)
+    students = [(f"correct-{k + 1}", None) for k in range(n_correct)]
+    students += [(f"m{k:02d}-" + re.sub(r"[^a-z0-9]+", "-", MUTANTS[name][k][3].lower()).strip("-"), MUTANTS[name][k])
+                 for k in indices]
+    for student, mutant in students:
+        nb = nbformat.read(path, as_version=4)
+        if mutant is not None:
+            (cell,) = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("grade_id") == mutant[0]]
+            cell.source = mutate([(mutant[0], cell.source, False)], mutant)[0][1]
+        out = Path(folder) / student / name
+        out.mkdir(parents=True, exist_ok=True)
+        nbformat.write(nb, out / path.name)
+    return [student for student, _ in students]
+
+
 def _child(cells, workdir, queue):
     try:
         queue.put(run_cells(cells, workdir))
@@ -352,10 +483,13 @@ def run_isolated(cells, workdir, timeout):
     return result
 
 
-def sweep(name, solutions, timeout=300, verbose=False, only=None):
-    """Run every mutant of one assignment; return the list of (mutant, verdict, cell, line)."""
+def sweep(name, solutions, timeout=300, verbose=False, only=None, skip=()):
+    """Run every mutant of one assignment; return the list of (mutant, verdict, cell, line).
+
+    ``skip`` names test cells left out (e.g. a training test, to measure what the rest catches).
+    """
     path = notebook_path(solutions, name)
-    cells = code_cells(path)
+    cells = [c for c in code_cells(path) if c[0] not in skip]
     rows = []
     for k, mutant in enumerate(MUTANTS[name]):
         if only is not None and k not in only:
@@ -377,7 +511,20 @@ def main(argv=None):
     parser.add_argument("-v", "--verbose", action="store_true", help="print every mutant's verdict")
     parser.add_argument("--baseline", action="store_true", help="also run the unmutated notebook and the "
                         "alternative correct implementations first (each must pass)")
+    parser.add_argument("--skip", default="", help="comma-separated test cells to leave out (e.g. test_learns)")
+    parser.add_argument("--only", help="comma-separated indices of the mutants to run (default: all)")
+    parser.add_argument("--submissions", help="write the chosen mutants as a class of students into this "
+                        "folder (one assignment), instead of running them")
+    parser.add_argument("--correct", type=int, default=1, help="with --submissions: unmutated copies to add")
     args = parser.parse_args(argv)
+    only = None if args.only is None else [int(k) for k in args.only.split(",")]
+    skip = [c for c in args.skip.split(",") if c]
+    if args.submissions:
+        (name,) = args.names
+        for student in write_submissions(name, args.solutions, args.submissions,
+                                         only if only is not None else range(len(MUTANTS[name])), args.correct):
+            print(student)
+        return 0
 
     import torch  # imported once here, shared by every forked child
     torch.set_num_threads(1)
@@ -388,17 +535,16 @@ def main(argv=None):
     for name in names:
         print(f"{name}:", flush=True)
         if args.baseline:
-            verdict, cell, line = run_isolated(code_cells(notebook_path(args.solutions, name)),
-                                               notebook_path(args.solutions, name).parent, args.timeout)
+            cells = [c for c in code_cells(notebook_path(args.solutions, name)) if c[0] not in skip]
+            verdict, cell, line = run_isolated(cells, notebook_path(args.solutions, name).parent, args.timeout)
             print(f"  unmutated notebook: {'passes' if verdict == 'survived' else 'FAILS ' + cell + ': ' + line}")
-            cells = code_cells(notebook_path(args.solutions, name))
             for alternative in ALTERNATIVES.get(name, []):
                 verdict, cell, line = run_isolated(mutate(cells, alternative), notebook_path(args.solutions, name).parent,
                                                    args.timeout)
                 print(f"  correct alternative, {alternative[3]}: "
                       + ("passes" if verdict == "survived" else f"FAILS {cell}: {line}"), flush=True)
         start = time.perf_counter()
-        rows = sweep(name, args.solutions, args.timeout, args.verbose)
+        rows = sweep(name, args.solutions, args.timeout, args.verbose, only, skip)
         ran = [r for r in rows if r[1] != "broken"]
         killed = sum(r[1] == "killed" for r in ran)
         equivalent = [r for r in ran if r[1] == "survived" and len(r[0]) > 4]
