@@ -302,7 +302,7 @@ MUTANTS = {
          "no shuffle"),
         ("ppo_update", "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, clip)",
          "clipped_surrogate_loss(log_probs, torch.zeros_like(log_probs), adv, clip)",
-         "ratio without the old log-probabilities"),
+         "update's ratio without the old log-probabilities"),
         ("ppo_update", "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, clip)",
          "clipped_surrogate_loss(log_probs, log_probs.detach(), adv, clip)", "old log-probabilities recomputed"),
         ("ppo_update", "clipped_surrogate_loss(log_probs, old_log_probs[idx], adv, clip)",
@@ -416,6 +416,16 @@ def mutate(cells, mutant):
     return out
 
 
+def after(cells, grade_id):
+    """The cells without the test cells that come before the cell ``grade_id``.
+
+    A test cell runs only the code defined above it, so a change to a later cell cannot change
+    its verdict: leaving those tests out saves their time and changes no result.
+    """
+    position = [gid for gid, _, _ in cells].index(grade_id)
+    return [c for k, c in enumerate(cells) if k > position or not c[2]]
+
+
 def run_cells(cells, workdir):
     """Run the cells in one namespace; return (verdict, cell, first line) at the first failure."""
     os.chdir(workdir)
@@ -459,18 +469,41 @@ def write_submissions(name, solutions, folder, indices, n_correct=1):
     return [student for student, _ in students]
 
 
-def _child(cells, workdir, queue):
+def cell_verdicts(cells, workdir):
+    """Run every cell, as the grader does (it goes on after a failed test); {test cell: (verdict, line)}."""
+    os.chdir(workdir)
+    namespace = {"__name__": "__main__"}
+    verdicts = {}
+    for gid, source, is_test in cells:
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+                exec(compile(source, f"<cell {gid}>", "exec"), namespace)
+        except Exception as exc:  # noqa: BLE001
+            if is_test:
+                line = traceback.format_exception_only(type(exc), exc)[-1].strip().splitlines()[0]
+                verdicts[gid] = ("failed", line[:200])
+            continue
+        if is_test:
+            verdicts[gid] = ("failed", "wrote to stderr") if err.getvalue().strip() else ("passed", "")
+    return verdicts
+
+
+def _child(cells, workdir, queue, run=run_cells):
     try:
-        queue.put(run_cells(cells, workdir))
+        queue.put(run(cells, workdir))
     except BaseException as exc:  # noqa: BLE001
         queue.put(("broken", "", repr(exc)[:160]))
 
 
-def run_isolated(cells, workdir, timeout):
-    """run_cells in a forked child (fresh interpreter state, shared imports); a hang is a kill."""
+def run_isolated(cells, workdir, timeout, run=run_cells):
+    """``run`` (run_cells or cell_verdicts) in a forked child (fresh interpreter state, shared imports).
+
+    With run_cells, a hang is a kill.
+    """
     ctx = multiprocessing.get_context("fork")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_child, args=(cells, workdir, queue))
+    proc = ctx.Process(target=_child, args=(cells, workdir, queue, run))
     proc.start()
     try:
         result = queue.get(timeout=timeout)
@@ -495,7 +528,7 @@ def sweep(name, solutions, timeout=300, verbose=False, only=None, skip=()):
         if only is not None and k not in only:
             continue
         start = time.perf_counter()
-        verdict, cell, line = run_isolated(mutate(cells, mutant), path.parent, timeout)
+        verdict, cell, line = run_isolated(after(mutate(cells, mutant), mutant[0]), path.parent, timeout)
         rows.append((mutant, verdict, cell, line))
         if verbose:
             print(f"  [{k:2d}] {verdict:8s} {time.perf_counter() - start:5.1f} s  {mutant[0]}: {mutant[3]}"

@@ -26,6 +26,23 @@ ONCE_SURVIVED = [
     ("04-baselines", "constant baseline fitted on the measured batch"),
     ("05-actor-critic", "actor not clipped"),
     ("05-actor-critic", "critic gradient leaking into the policy term"),
+    # the mistakes of 08 and 09 that scored full marks when only a learning test checked the update
+    ("08-trust-regions", "no advantage standardisation"),
+    ("08-trust-regions", "clip fraction inside the range"),
+    ("08-trust-regions", "no value loss"),
+    ("08-trust-regions", "one epoch"),
+    ("08-trust-regions", "update's ratio without the old log-probabilities"),
+    ("08-trust-regions", "ratio without the old log-probabilities"),
+    ("09-pathwise", "no zero_grad"),
+    ("09-pathwise", "Polyak xi swapped"),
+]
+
+# (assignment, mistake, the only test cell it may fail): a later test that uses the broken function
+# runs with the reference in its place, so the mistake costs its own points once
+COSTS_ITS_OWN_POINTS_ONCE = [
+    ("08-trust-regions", "clip with max", "test_clip"),
+    ("09-pathwise", "no zero_grad", "test_actor_update"),
+    ("09-pathwise", "Polyak update delegated to the reference", "test_polyak_update"),
 ]
 
 
@@ -36,7 +53,8 @@ def _find(table, name, what):
 
 def _run(name, mutant):
     path = mutation.notebook_path(ROOT / "solutions", name)
-    return mutation.run_isolated(mutation.mutate(mutation.code_cells(path), mutant), path.parent, timeout=240)
+    cells = mutation.after(mutation.mutate(mutation.code_cells(path), mutant), mutant[0])
+    return mutation.run_isolated(cells, path.parent, timeout=900)
 
 
 @pytest.mark.parametrize("name, what", ONCE_SURVIVED)
@@ -63,3 +81,13 @@ def test_every_mutant_applies_to_its_solution_cell():
         cells = mutation.code_cells(mutation.notebook_path(ROOT / "solutions", name.split(" ")[0]))
         for mutant in mutants:
             mutation.mutate(cells, mutant)  # raises unless the text occurs exactly once
+
+
+@pytest.mark.parametrize("name, what, cell", COSTS_ITS_OWN_POINTS_ONCE)
+def test_a_mistake_costs_the_points_of_its_own_test_only(name, what, cell):
+    path = mutation.notebook_path(ROOT / "solutions", name)
+    cells = mutation.mutate(mutation.code_cells(path), _find(mutation.MUTANTS, name, what))
+    verdicts = mutation.run_isolated(cells, path.parent, timeout=1800, run=mutation.cell_verdicts)
+    failed = {gid: line for gid, (verdict, line) in verdicts.items() if verdict == "failed"}
+    assert list(failed) == [cell], f"{name}: {what!r} fails {failed}, not {cell} alone"
+    assert "hidden test, " in failed[cell] or "calls the reference" in failed[cell], failed[cell]
