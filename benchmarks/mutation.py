@@ -561,7 +561,10 @@ def main(argv=None):
 
     import torch  # imported once here, shared by every forked child
     torch.set_num_threads(1)
+    import torch._dynamo  # noqa: F401 - the notebooks import it; seconds per child otherwise
+    import gymnasium  # noqa: F401
     import pgcourse  # noqa: F401
+    import pgcourse.envs  # noqa: F401
 
     names = args.names or list(MUTANTS)
     table = []
