@@ -15,6 +15,7 @@ that test when ``name`` did not pass its own test (and says so in the test's out
 import contextlib
 import functools
 import inspect
+import os
 import pathlib
 import sys
 import types
@@ -147,6 +148,25 @@ def _code_objects(obj, seen=None):
     return set()
 
 
+_PACKAGE = os.path.dirname(os.path.realpath(__file__)) + os.sep
+_LIBRARY = tuple({os.path.realpath(p) + os.sep for p in (sys.prefix, sys.base_prefix)} | {_PACKAGE})
+
+
+def _callers_code(frame):
+    """The code of the nearest caller of ``frame`` that is not library code (torch's decorators,
+    pgcourse itself): the student's function that called the reference.  None when that is
+    :func:`call_own` itself, i.e. the function under test is the reference."""
+    caller = frame.f_back
+    while caller is not None:
+        filename = os.path.realpath(caller.f_code.co_filename)
+        if filename == os.path.realpath(__file__):
+            return None
+        if not filename.startswith(_LIBRARY):
+            return caller.f_code
+        caller = caller.f_back
+    return None
+
+
 # how many stand-ins (see ``stand_ins``) are running: the reference they call is not the student's doing
 _standing_in = 0
 
@@ -158,7 +178,7 @@ def _watch_calls(code_objects, hits):
 
     def profiler(frame, event, arg):
         if event == "call" and frame.f_code in code_objects and not _standing_in:
-            hits.append((frame.f_code, frame.f_back.f_code if frame.f_back else None))
+            hits.append((frame.f_code, _callers_code(frame)))
 
     sys.setprofile(profiler)
     try:
@@ -186,9 +206,8 @@ def call_own(student_fn, *args, forbidden=(), **kwargs):
         result = student_fn(*args, **kwargs)
     if hits:
         used = sorted({f"{pathlib.Path(c.co_filename).stem}.{c.co_qualname}" for c, _ in hits})
-        callers = sorted({caller.co_name for _, caller in hits if caller is not None
-                          and caller not in watched and caller.co_filename != __file__
-                          and not caller.co_name.startswith("<")})
+        callers = sorted({caller.co_name for _, caller in hits
+                          if caller is not None and not caller.co_name.startswith("<")})
         name = " and ".join(callers) or getattr(student_fn, "__name__", "your function")
         raise AssertionError(
             f"{name} calls the reference implementation (pgcourse: {', '.join(used)}). "

@@ -118,9 +118,20 @@ def given_loop(update, x):
     return update(x) + 1
 
 
+def own_decorated_polyak(target, source, xi):
+    import pgcourse.policies
+
+    return pgcourse.policies.polyak_update(target, source, xi)  # wrapped in torch.no_grad()
+
+
 def test_call_own_names_the_students_function_that_delegates_not_the_given_code_calling_it():
     with pytest.raises(AssertionError, match=r"^own_polyak calls the reference"):
         checks.call_own(given_loop, own_polyak, 3, forbidden=(reference,))
+    import pgcourse.policies
+
+    net = torch.nn.Linear(2, 2)
+    with pytest.raises(AssertionError, match=r"^own_decorated_polyak calls the reference"):  # not torch's decorator
+        checks.call_own(lambda: own_decorated_polyak(net, net, 0.5), forbidden=(pgcourse.policies.polyak_update,))
     with pytest.raises(AssertionError, match=r"^reference calls the reference"):  # the reference itself, aliased
         checks.call_own(reference, 3, forbidden=(reference,))
 
