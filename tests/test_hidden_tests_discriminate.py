@@ -26,15 +26,19 @@ ONCE_SURVIVED = [
     ("04-baselines", "constant baseline fitted on the measured batch"),
     ("05-actor-critic", "actor not clipped"),
     ("05-actor-critic", "critic gradient leaking into the policy term"),
-    # the mistakes of 08 and 09 that scored full marks when only a learning test checked the update
-    ("08-trust-regions", "no advantage standardisation"),
-    ("08-trust-regions", "clip fraction inside the range"),
-    ("08-trust-regions", "no value loss"),
-    ("08-trust-regions", "one epoch"),
-    ("08-trust-regions", "update's ratio without the old log-probabilities"),
-    ("08-trust-regions", "ratio without the old log-probabilities"),
-    ("09-pathwise", "no zero_grad"),
-    ("09-pathwise", "Polyak xi swapped"),
+]
+
+# (assignment, mistake, the test of the part it breaks): mistakes that scored full marks while a learning
+# test was the only check of an update; each must now fail that part's test (visible or hidden), in words
+ONCE_SCORED_FULL_MARKS = [
+    ("08-trust-regions", "no advantage standardisation", "test_ppo_update"),
+    ("08-trust-regions", "clip fraction inside the range", "test_ppo_update"),
+    ("08-trust-regions", "no value loss", "test_ppo_update"),
+    ("08-trust-regions", "one epoch", "test_ppo_update"),
+    ("08-trust-regions", "update's ratio without the old log-probabilities", "test_ppo_update"),
+    ("08-trust-regions", "ratio without the old log-probabilities", "test_clip"),
+    ("09-pathwise", "no zero_grad", "test_actor_update"),
+    ("09-pathwise", "Polyak xi swapped", "test_polyak_update"),
 ]
 
 # (assignment, mistake, the only test cell it may fail): a later test that uses the broken function
@@ -63,6 +67,13 @@ def test_a_mistake_that_once_passed_now_fails_a_hidden_test(name, what):
     assert verdict == "killed", f"{name}: the mistake {what!r} passes every test"
     assert "hidden test, " in line, f"{name}: {what!r} fails with {line!r}, not with a named hidden test"
     assert "###" not in line and "_ours" not in line  # the message is words, not the test's source
+
+
+@pytest.mark.parametrize("name, what, cell", ONCE_SCORED_FULL_MARKS)
+def test_a_mistake_that_once_scored_full_marks_fails_the_test_of_its_part(name, what, cell):
+    verdict, failed, line = _run(name, _find(mutation.MUTANTS, name, what))
+    assert (verdict, failed) == ("killed", cell), f"{name}: {what!r} gives {verdict} {failed}: {line}"
+    assert "###" not in line and "_ours" not in line and "_reference" not in line, line
 
 
 def test_the_surrogate_loss_without_detach_fails_a_visible_test():
