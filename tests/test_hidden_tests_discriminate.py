@@ -28,6 +28,27 @@ ONCE_SURVIVED = [
     ("05-actor-critic", "critic gradient leaking into the policy term"),
 ]
 
+# (assignment, mistake, the test of the part it breaks): mistakes that scored full marks while a learning
+# test was the only check of an update; each must now fail that part's test (visible or hidden), in words
+ONCE_SCORED_FULL_MARKS = [
+    ("08-trust-regions", "no advantage standardisation", "test_ppo_update"),
+    ("08-trust-regions", "clip fraction inside the range", "test_ppo_update"),
+    ("08-trust-regions", "no value loss", "test_ppo_update"),
+    ("08-trust-regions", "one epoch", "test_ppo_update"),
+    ("08-trust-regions", "update's ratio without the old log-probabilities", "test_ppo_update"),
+    ("08-trust-regions", "ratio without the old log-probabilities", "test_clip"),
+    ("09-pathwise", "no zero_grad", "test_actor_update"),
+    ("09-pathwise", "Polyak xi swapped", "test_polyak_update"),
+]
+
+# (assignment, mistake, the only test cell it may fail): a later test that uses the broken function
+# runs with the reference in its place, so the mistake costs its own points once
+COSTS_ITS_OWN_POINTS_ONCE = [
+    ("08-trust-regions", "clip with max", "test_clip"),
+    ("09-pathwise", "no zero_grad", "test_actor_update"),
+    ("09-pathwise", "Polyak update delegated to the reference", "test_polyak_update"),
+]
+
 
 def _find(table, name, what):
     (found,) = [m for m in table[name] if m[3] == what]
@@ -36,7 +57,8 @@ def _find(table, name, what):
 
 def _run(name, mutant):
     path = mutation.notebook_path(ROOT / "solutions", name)
-    return mutation.run_isolated(mutation.mutate(mutation.code_cells(path), mutant), path.parent, timeout=240)
+    cells = mutation.after(mutation.mutate(mutation.code_cells(path), mutant), mutant[0])
+    return mutation.run_isolated(cells, path.parent, timeout=900)
 
 
 @pytest.mark.parametrize("name, what", ONCE_SURVIVED)
@@ -45,6 +67,13 @@ def test_a_mistake_that_once_passed_now_fails_a_hidden_test(name, what):
     assert verdict == "killed", f"{name}: the mistake {what!r} passes every test"
     assert "hidden test, " in line, f"{name}: {what!r} fails with {line!r}, not with a named hidden test"
     assert "###" not in line and "_ours" not in line  # the message is words, not the test's source
+
+
+@pytest.mark.parametrize("name, what, cell", ONCE_SCORED_FULL_MARKS)
+def test_a_mistake_that_once_scored_full_marks_fails_the_test_of_its_part(name, what, cell):
+    verdict, failed, line = _run(name, _find(mutation.MUTANTS, name, what))
+    assert (verdict, failed) == ("killed", cell), f"{name}: {what!r} gives {verdict} {failed}: {line}"
+    assert "###" not in line and "_ours" not in line and "_reference" not in line, line
 
 
 def test_the_surrogate_loss_without_detach_fails_a_visible_test():
@@ -63,3 +92,13 @@ def test_every_mutant_applies_to_its_solution_cell():
         cells = mutation.code_cells(mutation.notebook_path(ROOT / "solutions", name.split(" ")[0]))
         for mutant in mutants:
             mutation.mutate(cells, mutant)  # raises unless the text occurs exactly once
+
+
+@pytest.mark.parametrize("name, what, cell", COSTS_ITS_OWN_POINTS_ONCE)
+def test_a_mistake_costs_the_points_of_its_own_test_only(name, what, cell):
+    path = mutation.notebook_path(ROOT / "solutions", name)
+    cells = mutation.mutate(mutation.code_cells(path), _find(mutation.MUTANTS, name, what))
+    verdicts = mutation.run_isolated(cells, path.parent, timeout=1800, run=mutation.cell_verdicts)
+    failed = {gid: line for gid, (verdict, line) in verdicts.items() if verdict == "failed"}
+    assert list(failed) == [cell], f"{name}: {what!r} fails {failed}, not {cell} alone"
+    assert "hidden test, " in failed[cell] or "calls the reference" in failed[cell], failed[cell]
