@@ -21,6 +21,8 @@ _MODULES = {
     "trpo": "pgcourse.algos.trpo",
     "ppo": "pgcourse.algos.ppo",
     "ddpg": "pgcourse.algos.ddpg",
+    "td3": "pgcourse.algos.td3",
+    "sac": "pgcourse.algos.sac",
     # the three SVGs share one module; "module:name" is an object with Config, train, DEFAULT_ENV
     "svg0": "pgcourse.algos.svg:svg0",
     "svg1": "pgcourse.algos.svg:svg1",
