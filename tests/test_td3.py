@@ -66,7 +66,7 @@ def test_critic_loss_trains_both_critics_on_one_target():
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in critic.parameters())
 
 
-def test_actor_and_targets_move_once_every_policy_delay_steps(monkeypatch):
+def test_actor_and_targets_move_once_every_policy_delay_steps_and_the_probe_adds_columns(monkeypatch):
     calls = []
     real = td3.ddpg.update_actor
     monkeypatch.setattr(td3.ddpg, "update_actor", lambda *args: calls.append(1) or real(*args))
@@ -74,8 +74,10 @@ def test_actor_and_targets_move_once_every_policy_delay_steps(monkeypatch):
     real_polyak = td3.polyak_update
     monkeypatch.setattr(td3, "polyak_update", lambda *args: polyaks.append(1) or real_polyak(*args))
     config = td3.Config(total_steps=300, warmup_steps=100, log_every_steps=100, batch_size=8,
-                        hidden=(8,), policy_delay=4, progress=False)
+                        hidden=(8,), policy_delay=4, progress=False,
+                        probe=lambda actor, critic, buffer: {"stored": len(buffer)})
     _, history = td3.train("Pendulum-v1", config, seed=0)
+    assert history["stored"].tolist() == history["step"].tolist() == [100, 200, 300]  # the probe's column
     # critic steps after every step from the 100th to the 300th: 201 of them, 50 actor steps
     assert history["critic_loss"].notna().all() and len(calls) == 201 // 4
     assert len(polyaks) == 2 * len(calls)  # the actor's target and the critics' target

@@ -71,7 +71,7 @@ class Config(OffPolicyConfig):
     """Change 3, d: critic steps per actor and target step (1: every step, as DDPG)."""
     probe: object = None
     """Optional diagnostic, ``probe(actor, critic, buffer) -> dict``, called at every row; its
-    entries become columns of the history (Chapter 10 measures overestimation with it)."""
+    entries become columns of the history (for measurements such as the critic's overestimation)."""
 
 
 class TwinQ(torch.nn.Module):
