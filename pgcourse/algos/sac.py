@@ -9,7 +9,7 @@ policy is a reparameterised Gaussian pushed through tanh,
 and it maximises the soft value E[Q(s, a) - nu log pi_theta(a | s)] by the pathwise derivative
 through a, exactly as SVG(0) climbs Q(s, mu_theta(s) + sigma z).  Because a is a change of
 variables of u, its density carries the Jacobian (the log-determinant correction of Haarnoja et
-al.'s Appendix C, derived in Chapter 10):
+al.'s Appendix C):
 
     log pi_theta(a | s) = log N(u; m, sigma^2) - sum_j log(c (1 - tanh(u_j)^2)).
 
@@ -77,7 +77,7 @@ def log1m_tanh_squared(u):
 
 def squashed_log_prob(u, mean, log_std, action_scale=1.0):
     """log pi(a | s) of a = action_scale * tanh(u), u ~ N(mean, exp(log_std)^2), summed over the
-    action's components (Defined in Chapter 10):
+    action's components:
 
         log pi(a) = log N(u; mean, std^2) - sum_j [log action_scale + log(1 - tanh(u_j)^2)],
 

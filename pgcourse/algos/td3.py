@@ -1,7 +1,7 @@
 r"""Twin delayed deep deterministic policy gradient (TD3, Fujimoto et al. 2018, Algorithm 1).
 
 DDPG (:mod:`pgcourse.algos.ddpg`) with three changes, each aimed at the overestimation of its
-critic (Chapter 10 derives them and measures which one matters):
+critic (``benchmarks/overestimation.py`` measures what each one does to it):
 
 1. **Clipped double-Q.**  Two critics Q_phi1, Q_phi2, each regressed on the *smaller* of the two
    target critics: y = r + gamma (1 - terminated) min_i Q_phi'_i(s', a~').  The maximisation
