@@ -25,6 +25,8 @@ _MODULES = {
     "svg0": "pgcourse.algos.svg0",
     "svg1": "pgcourse.algos.svg1",
     "svginf": "pgcourse.algos.svginf",
+    "td3": "pgcourse.algos.td3",
+    "sac": "pgcourse.algos.sac",
 }
 
 
