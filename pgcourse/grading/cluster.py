@@ -56,10 +56,16 @@ ALLOWED_FAILURES = 1  # a task is retried after one dead worker, not after a sec
 KEY_PREFIX = "pgcourse-grade"
 
 
-def connect(address: str):
-    """A dask.distributed Client for ``tcp://host:port`` (any ``scheme://``) or a scheduler file."""
+def connect(address):
+    """A dask.distributed Client for ``tcp://host:port`` (any ``scheme://``) or a scheduler file.
+
+    ``address`` may also be a Client already (Dask Gateway's ``cluster.get_client()``, which
+    carries the gateway's credentials); it is used as it is.
+    """
     from distributed import Client
 
+    if isinstance(address, Client):
+        return address
     if "://" in address:
         return Client(address, set_as_default=False)
     if not Path(address).is_file():
@@ -242,7 +248,7 @@ def killed_reason(error: BaseException, tries: int) -> str:
             f"killed, or the machine was lost); not tried again ({type(error).__name__})")
 
 
-def run_all(todo, book, address: str, job, limits, space, echo=print):
+def run_all(todo, book, address, job, limits, space):
     """Grade ``todo`` [(sub, job folder)] on the cluster at ``address``; record each outcome.
 
     Returns ([grade.Outcome], {worker: {time_limits, fence, problems}}) for the summary.
@@ -254,6 +260,7 @@ def run_all(todo, book, address: str, job, limits, space, echo=print):
     from .timing import RERUN_FACTOR
 
     client = connect(address)
+    own_client = client is not address
     run = Run(uuid.uuid4().hex, release_tar(space),
               {k: v for k, v in job.__dict__.items() if k not in ("student", "cell_limits")}, dict(limits.__dict__))
     subs = {sub.student: sub for sub, _ in todo}
@@ -317,5 +324,6 @@ def run_all(todo, book, address: str, job, limits, space, echo=print):
             client.run(forget_run, run.run_id)
         except Exception:
             pass
-        client.close()
+        if own_client:
+            client.close()
     return outcomes, workers
