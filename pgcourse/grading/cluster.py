@@ -11,7 +11,7 @@
     whose worker dies (allowed_failures = 1)
     submit one task per submission:      ------>      first task of this run on this worker:
       the job folder (a tar, in memory),                unpack the run's release (instructor and
-      the run's release (once, scattered)               student notebooks, template gradebook);
+      the run's release (a tar)                         student notebooks, template gradebook);
                                                         probe the fence here (sandbox.can_fence);
                                                         measure the reference HERE: the instructor
                                                         notebook, as many copies at once as this
@@ -36,7 +36,9 @@ with which limits.
 Faults: a worker that dies while grading (killed, out of memory, machine gone) loses nothing:
 the scheduler gives its tasks to another worker. A submission whose grading kills a second
 worker is not tried again (the scheduler's ``allowed_failures``, set to 1 for this run): it is
-``failed`` with that reason. The gradebook never leaves the client; a run that is stopped and
+``failed`` with that reason. The client keeps no more tasks in flight than the workers have
+threads, so a death counts only against the submissions that were being graded on that worker
+(with one thread per worker, exactly the one that killed it; with several, all that ran there). The gradebook never leaves the client; a run that is stopped and
 started again grades only what is missing, since every result is recorded as it arrives.
 """
 
@@ -268,10 +270,10 @@ def run_all(todo, book, address, job, limits, space):
     workers, outcomes = {}, []
     try:
         tries = bound_retries(client) + 1
-        shared = client.scatter(run, broadcast=True)
-
+        # the run travels with each task (not scattered: scattered data dies with the workers
+        # that hold it); only as many tasks as threads are in flight, so this stays small
         def submit(student, attempt, factor):
-            return client.submit(grade_task, shared, student, folders[student], factor,
+            return client.submit(grade_task, run, student, folders[student], factor,
                                  key=task_key(run.run_id, student, attempt), pure=False, retries=0)
 
         def record(student, graded, kind=None, text=None, failure=None):
@@ -289,9 +291,20 @@ def run_all(todo, book, address, job, limits, space):
                             time_limits=graded.time_limits, worker=graded.worker)
             outcomes.append(outcome)
 
-        first = [submit(student, "first", 1.0) for student in sorted(folders)]
+        # no more tasks in flight than the cluster has threads: each worker holds only what it
+        # is grading, so a worker's death counts against those submissions alone (the
+        # scheduler would otherwise hand a worker many tasks at once, and blame them all)
+        waiting = sorted(folders)
+        running = as_completed(loop=client.loop)
+
+        def fill():
+            while waiting and running.count() < max(1, sum(client.nthreads().values())):
+                running.add(submit(waiting.pop(0), "first", 1.0))
+
+        fill()
         over = {}
-        for future in as_completed(first, loop=client.loop):
+        for future in running:
+            fill()
             student = student_of(future.key)
             try:
                 graded = future.result()
