@@ -11,7 +11,7 @@
     whose worker dies (allowed_failures = 1)
     submit one task per submission:      ------>      first task of this run on this worker:
       the job folder (a tar, in memory),                unpack the run's release (instructor and
-      the run's release (once, scattered)               student notebooks, template gradebook);
+      the run's release (a tar)                         student notebooks, template gradebook);
                                                         probe the fence here (sandbox.can_fence);
                                                         measure the reference HERE: the instructor
                                                         notebook, as many copies at once as this
@@ -36,7 +36,9 @@ with which limits.
 Faults: a worker that dies while grading (killed, out of memory, machine gone) loses nothing:
 the scheduler gives its tasks to another worker. A submission whose grading kills a second
 worker is not tried again (the scheduler's ``allowed_failures``, set to 1 for this run): it is
-``failed`` with that reason. The gradebook never leaves the client; a run that is stopped and
+``failed`` with that reason. The client keeps no more tasks in flight than the workers have
+threads, so a death counts only against the submissions that were being graded on that worker
+(with one thread per worker, exactly the one that killed it; with several, all that ran there). The gradebook never leaves the client; a run that is stopped and
 started again grades only what is missing, since every result is recorded as it arrives.
 """
 
@@ -56,10 +58,16 @@ ALLOWED_FAILURES = 1  # a task is retried after one dead worker, not after a sec
 KEY_PREFIX = "pgcourse-grade"
 
 
-def connect(address: str):
-    """A dask.distributed Client for ``tcp://host:port`` (any ``scheme://``) or a scheduler file."""
+def connect(address):
+    """A dask.distributed Client for ``tcp://host:port`` (any ``scheme://``) or a scheduler file.
+
+    ``address`` may also be a Client already (Dask Gateway's ``cluster.get_client()``, which
+    carries the gateway's credentials); it is used as it is.
+    """
     from distributed import Client
 
+    if isinstance(address, Client):
+        return address
     if "://" in address:
         return Client(address, set_as_default=False)
     if not Path(address).is_file():
@@ -242,7 +250,7 @@ def killed_reason(error: BaseException, tries: int) -> str:
             f"killed, or the machine was lost); not tried again ({type(error).__name__})")
 
 
-def run_all(todo, book, address: str, job, limits, space, echo=print):
+def run_all(todo, book, address, job, limits, space):
     """Grade ``todo`` [(sub, job folder)] on the cluster at ``address``; record each outcome.
 
     Returns ([grade.Outcome], {worker: {time_limits, fence, problems}}) for the summary.
@@ -254,6 +262,7 @@ def run_all(todo, book, address: str, job, limits, space, echo=print):
     from .timing import RERUN_FACTOR
 
     client = connect(address)
+    own_client = client is not address
     run = Run(uuid.uuid4().hex, release_tar(space),
               {k: v for k, v in job.__dict__.items() if k not in ("student", "cell_limits")}, dict(limits.__dict__))
     subs = {sub.student: sub for sub, _ in todo}
@@ -261,10 +270,10 @@ def run_all(todo, book, address: str, job, limits, space, echo=print):
     workers, outcomes = {}, []
     try:
         tries = bound_retries(client) + 1
-        shared = client.scatter(run, broadcast=True)
-
+        # the run travels with each task (not scattered: scattered data dies with the workers
+        # that hold it); only as many tasks as threads are in flight, so this stays small
         def submit(student, attempt, factor):
-            return client.submit(grade_task, shared, student, folders[student], factor,
+            return client.submit(grade_task, run, student, folders[student], factor,
                                  key=task_key(run.run_id, student, attempt), pure=False, retries=0)
 
         def record(student, graded, kind=None, text=None, failure=None):
@@ -282,9 +291,20 @@ def run_all(todo, book, address: str, job, limits, space, echo=print):
                             time_limits=graded.time_limits, worker=graded.worker)
             outcomes.append(outcome)
 
-        first = [submit(student, "first", 1.0) for student in sorted(folders)]
+        # no more tasks in flight than the cluster has threads: each worker holds only what it
+        # is grading, so a worker's death counts against those submissions alone (the
+        # scheduler would otherwise hand a worker many tasks at once, and blame them all)
+        waiting = sorted(folders)
+        running = as_completed(loop=client.loop)
+
+        def fill():
+            while waiting and running.count() < max(1, sum(client.nthreads().values())):
+                running.add(submit(waiting.pop(0), "first", 1.0))
+
+        fill()
         over = {}
-        for future in as_completed(first, loop=client.loop):
+        for future in running:
+            fill()
             student = student_of(future.key)
             try:
                 graded = future.result()
@@ -317,5 +337,6 @@ def run_all(todo, book, address: str, job, limits, space, echo=print):
             client.run(forget_run, run.run_id)
         except Exception:
             pass
-        client.close()
+        if own_client:
+            client.close()
     return outcomes, workers
