@@ -2,6 +2,7 @@
 
 import csv
 import dataclasses
+import shutil
 from pathlib import Path
 
 import nbformat
@@ -112,6 +113,38 @@ def test_make_grade_on_the_samples(tmp_path, capsys):
 
     assert main(["export", "--assignment", "00-intro", "--out", str(out)]) == 0
     assert "wrote 3 rows" in capsys.readouterr().out
+
+    # the Canvas file, with a late penalty: partly-wrong handed in 25 h late (2 started days, 20%
+    # of the maximum), correct on time; "absent" is enrolled and has no submission, "empty" is
+    # not in the roster
+    submitted = tmp_path / "submitted"
+    shutil.copytree(ROOT / "samples" / "submissions", submitted)
+    (submitted / "correct" / "00-intro" / "timestamp.txt").write_text("2026-12-15 20:00:00.000000 UTC\n")
+    (submitted / "partly-wrong" / "00-intro" / "timestamp.txt").write_text("2026-12-17 00:59:00.000000 UTC\n")
+    roster = tmp_path / "roster.csv"
+    roster.write_text("student,name,lms_id,sis_user_id,sis_login_id,section\n"
+                      "correct,\"Doe, Jane\",101,S1,jdoe,A\npartly-wrong,\"Roe, Rick\",102,S2,rroe,A\n"
+                      "absent,\"Poe, Pat\",103,S3,ppoe,B\n")
+    assert main(["export", "--assignment", "00-intro", "--out", str(out), "--format", "canvas", "--roster", str(roster),
+                 "--column", "00-intro (4711)", "--submissions", str(submitted),
+                 "--due", "2026-12-15 23:59:00 UTC", "--late-penalty", "10%/day"]) == 0
+    printed = capsys.readouterr().out
+    assert "late penalties (10%/day, due 2026-12-15 23:59:00 UTC): 1 students: partly-wrong" in printed
+    assert "no submission (0): absent" in printed and "in no roster row, so not in 00-intro-canvas.csv: empty" in printed
+    with open(out / "grades.csv", newline="") as f:
+        rows = {r["student"]: r for r in csv.DictReader(f)}
+    maximum = float(rows["correct"]["max"])
+    assert rows["partly-wrong"]["late_by"] == "25.00" and float(rows["partly-wrong"]["penalty"]) == pytest.approx(0.2 * maximum)
+    assert rows["correct"]["penalty"] == "0" and rows["correct"]["timestamp"] == "2026-12-15T20:00:00+00:00"
+    with open(out / "00-intro-canvas.csv", newline="") as f:
+        lines = list(csv.reader(f))
+    assert lines[0] == ["Student", "ID", "SIS User ID", "SIS Login ID", "Section", "00-intro (4711)"]
+    assert lines[1][0].strip() == "Points Possible" and float(lines[1][-1]) == maximum
+    canvas = {line[1]: line for line in lines[2:]}
+    assert sorted(canvas) == ["101", "102", "103"]
+    assert float(canvas["101"][-1]) == float(rows["correct"]["total"])
+    assert float(canvas["102"][-1]) == pytest.approx(float(rows["partly-wrong"]["total"]) - 0.2 * maximum)
+    assert canvas["103"][-1] == "0" and canvas["101"][0] == "Doe, Jane"
 
 
 def one_line_error(capsys, argv, expected):

@@ -165,5 +165,5 @@ def test_a_submission_that_kills_every_worker_fails_after_two(tmp_path, dask_clu
         killer.join()
     assert killer.kills == 2  # one retry after the first dead worker, none after the second
     assert rows["poison"]["status"] == "failed" and "killed the worker 2 times" in rows["poison"]["reason"]
-    assert rows["correct"]["status"] == "graded" and rows["correct"]["total"] == rows["correct"]["max"]
+    assert rows["correct"]["status"] == "graded" and float(rows["correct"]["total"]) == float(rows["correct"]["max"]) - 2  # the written answer waits for hand grading
     assert "failed   poison: grading it killed the worker 2 times" in summary
