@@ -23,7 +23,6 @@ Left out, because a reader only meets them by choosing them in the MathJax menu:
 renderer and speech in languages other than English; those two menu choices do not work here.
 """
 
-import shutil
 from importlib import metadata, resources
 from pathlib import Path
 
@@ -82,12 +81,9 @@ def copy_mathjax(app):
     """
     if app.builder.format != "html":
         return
-    root = distribution()
-    target = Path(app.outdir) / "_static" / TARGET
-    for relative in selected_files(root):
-        destination = target / relative
-        destination.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(root / relative, destination)
+    from pgcourse.mathjax import copy_mathjax as copy_selection
+
+    copy_selection(Path(app.outdir) / "_static" / TARGET, SELECTION, distribution())
 
 
 def setup(app):
