@@ -19,6 +19,15 @@ It runs as the grader's user; what it does before becoming the kernel:
 3. Each process dies with its parent (``PR_SET_PDEATHSIG``), and when the namespace's first
    process dies, every process the student started dies with it.
 
+Why ctypes and not bubblewrap (``bwrap``, Debian's ``bubblewrap``): both make the same mount and
+PID namespaces, but the kernel must end up as a real unprivileged user. Run by root, bwrap
+gives another uid only inside a new *user* namespace, where ``nobody`` is root outside: tried
+here (bwrap 0.8.0, ``--unshare-user --uid 65534``), a shell started so as "nobody" read ``/etc/shadow``
+and listed ``/root``, which the fixture student ``snoop`` of tests/test_grading.py must find closed.
+Started as ``nobody`` instead, bwrap needs unprivileged user namespaces, which hardened hosts
+turn off (the grader could not count on them). The calls below need
+only root, and the hostile-submission tests (every ``snoop`` attempt blocked, uid 65534) pass.
+
 Only the standard library is used: this file runs before any student code, on every kernel
 start, and must start fast. The grader asks it two things before any kernel starts:
 :func:`can_fence` (may it fence here?) and :func:`hidden_paths` (what to cover).
@@ -31,10 +40,17 @@ import resource
 import signal
 import sys
 
-CLONE_NEWNS, CLONE_NEWPID = 0x00020000, 0x20000000
-MS_NOSUID, MS_NODEV, MS_NOEXEC = 2, 4, 8
-MS_BIND, MS_REC, MS_PRIVATE = 4096, 16384, 1 << 18
-PR_SET_PDEATHSIG = 1
+# The Linux constants these calls take, by their names in the C headers (the standard library
+# has os.unshare and os.CLONE_* only from Python 3.12 on).
+CLONE_NEWNS = 0x00020000  # <sched.h>: a new mount namespace
+CLONE_NEWPID = 0x20000000  # <sched.h>: a new PID namespace (for the next child)
+MS_NOSUID = 1 << 1  # <sys/mount.h>: ignore set-user-id bits
+MS_NODEV = 1 << 2  # <sys/mount.h>: no device files
+MS_NOEXEC = 1 << 3  # <sys/mount.h>: no programs run from it
+MS_BIND = 1 << 12  # <sys/mount.h>: mount an existing folder at another place
+MS_REC = 1 << 14  # <sys/mount.h>: with everything mounted below it
+MS_PRIVATE = 1 << 18  # <sys/mount.h>: mounts made here do not reach other namespaces
+PR_SET_PDEATHSIG = 1  # <sys/prctl.h>: the signal this process gets when its parent dies
 
 libc = ctypes.CDLL(None, use_errno=True)
 
