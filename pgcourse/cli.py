@@ -148,8 +148,9 @@ def cmd_check(args) -> int:
 
 
 def cmd_grade(args) -> int:
-    from .grading.classbook import SourceChanged
+    from .grading.classbook import Layout, SourceChanged
     from .grading.grade import Limits, grade
+    from .grading.timing import REUSE_HOURS
 
     solutions = solutions_folder(args.solutions)
     known_assignment(solutions, args.assignment)
@@ -161,11 +162,11 @@ def cmd_grade(args) -> int:
     kwargs = {"zip_pattern": args.zip_pattern} if args.zip_pattern else {}
     try:
         grade(args.submissions, args.assignment, args.out, solutions=solutions, jobs=args.jobs,
-              redo=args.redo, limits=limits, **kwargs)
+              redo=args.redo, limits=limits, reuse_reference_hours=0 if args.remeasure else REUSE_HOURS, **kwargs)
     except SourceChanged as e:
         raise UsageError(str(e)) from None
-    out = Path(args.out)
-    print(f"wrote {out / 'grades.csv'}, {out / 'report.html'} and {out / 'feedback'}/")
+    layout = Layout(Path(args.out))
+    print(f"wrote {layout.grades}, {layout.report}, {layout.for_students}/ (to send) and {layout.instructor}/ (not to share)")
     return 0
 
 
@@ -176,7 +177,7 @@ def cmd_export(args) -> int:
         rows = export(args.out, args.assignment)
     except FileNotFoundError as e:
         raise UsageError(str(e)) from None
-    print(f"wrote {len(rows)} rows to {Path(args.out) / 'grades.csv'} and the feedback pages")
+    print(f"wrote {len(rows)} rows to {Path(args.out) / 'grades.csv'} and the pages in {Path(args.out) / 'for-students'}/")
     return 0
 
 
@@ -248,7 +249,8 @@ def parser(full_help: bool = False) -> argparse.ArgumentParser:
                        formatter_class=formatter)
     g.add_argument("submissions", help="a folder of student folders, or a zip file")
     g.add_argument("--assignment", required=True, help="the assignment to grade, e.g. 03-reinforce")
-    g.add_argument("--out", required=True, help="folder for grades.csv, report.html, feedback/ and the class gradebook")
+    g.add_argument("--out", required=True, help="folder for grades.csv, report.html, for-students/ (the feedback to send) "
+                                                "and instructor/ (the class gradebook, never to share)")
     g.add_argument("--solutions", default="solutions", help="folder of the instructor notebooks")
     g.add_argument("--jobs", type=positive_int, help="submissions graded at once (default: the number of cores)")
     g.add_argument("--redo", action="store_true", help="grade every submission again, not only new or changed ones")
@@ -257,7 +259,10 @@ def parser(full_help: bool = False) -> argparse.ArgumentParser:
                         "(see --timeout-factor)")
     g.add_argument("--timeout-factor", type=positive_float, default=4,
                    help="a cell's limit is this many times the instructor notebook's time for it, measured at the "
-                        "start of each run")
+                        "start of a run (or the measurement of the last 24 h on this machine, see --remeasure)")
+    g.add_argument("--remeasure", action="store_true",
+                   help="time the instructor notebook again even if a measurement of the last 24 h on this machine, "
+                        "for the same solutions, --jobs and limits, exists")
     g.add_argument("--submission-timeout", type=positive_float, default=600,
                    help="the least time a whole submission gets, in seconds")
     g.add_argument("--memory-mb", type=positive_int, default=4096, help="memory limit of a student's kernel, in MB")
@@ -278,6 +283,10 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     full_help = argv[:1] == ["train"] and ("-h" in argv or "--help" in argv)
     args = parser(full_help).parse_args(argv)
+    if args.command in ("release", "check", "grade", "export"):  # they read notebooks
+        from .grading.course import skip_iri_grammar
+
+        skip_iri_grammar()
     try:
         return args.func(args)
     except UsageError as e:

@@ -24,7 +24,6 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import course  # noqa: F401  (imported first: it makes reading notebooks faster)
 
 ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 

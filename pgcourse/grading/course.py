@@ -19,10 +19,6 @@ from pathlib import Path
 
 from traitlets.config import Config
 
-# jsonschema compiles an IRI grammar when it is imported (about a second of CPU in every
-# process that reads a notebook); nbformat never checks IRIs, so the grading tools skip it.
-sys.modules.setdefault("rfc3987_syntax", None)
-
 LOG = logging.getLogger("pgcourse.grading")
 
 
@@ -48,14 +44,21 @@ def course_config(root: Path, db: Path, **sections) -> Config:
     return c
 
 
-def feedback_converter(config: Config, coursedir):
-    """nbgrader's GenerateFeedback with the course's template (feedback.py), made to remove
-    hidden tests from the pages (it does not by default: upstream issues #917 and #1363)."""
+def configure_course_tools(config: Config) -> Config:
+    """The course's settings of nbgrader's tools, in ``config``: the one place they are written.
+
+    Used by the grader (:func:`feedback_converter`) and by the ``nbgrader_config.py`` of a
+    class's course folder (classbook.py), so that ``nbgrader generate_feedback`` and
+    ``nbgrader export`` run there give what ``pgcourse grade`` gives:
+
+    * feedback pages with the course's template (feedback.py) and without the hidden tests
+      (nbgrader leaves them in by default: upstream issues #917 and #1363);
+    * ``grades.csv`` with the course's columns (grades_csv.py).
+    """
     import os
 
     import nbgrader
     from nbconvert.preprocessors import CSSHTMLHeaderPreprocessor
-    from nbgrader.converters import GenerateFeedback
     from nbgrader.preprocessors import ClearHiddenTests
 
     from .feedback import TEMPLATE, TEMPLATES, GetGradesAndPending
@@ -64,7 +67,15 @@ def feedback_converter(config: Config, coursedir):
     config.HTMLExporter.template_name = TEMPLATE
     nbgrader_templates = os.path.join(os.path.dirname(nbgrader.__file__), "server_extensions", "formgrader", "templates")
     config.HTMLExporter.extra_template_basedirs = [str(TEMPLATES), nbgrader_templates]
-    converter = GenerateFeedback(coursedir=coursedir, config=config)
+    config.ExportApp.plugin_class = "pgcourse.grading.grades_csv.GradesCsv"
+    return config
+
+
+def feedback_converter(config: Config, coursedir):
+    """nbgrader's GenerateFeedback, configured as the course's (:func:`configure_course_tools`)."""
+    from nbgrader.converters import GenerateFeedback
+
+    converter = GenerateFeedback(coursedir=coursedir, config=configure_course_tools(config))
     converter.force = True
     converter.log.setLevel(logging.ERROR)
     return converter
@@ -81,10 +92,28 @@ def _alembic_head() -> str:
 def fast_gradebooks() -> None:
     """Make new gradebooks cheap: nbgrader starts the ``alembic`` command to learn the schema
     revision each time it creates one (seconds on a busy machine); the same answer comes from
-    alembic's Python API in milliseconds."""
+    alembic's Python API in milliseconds.
+
+    Upstream: ``nbgrader.api.get_alembic_version`` runs ``alembic heads`` in a subprocess
+    (since jupyter/nbgrader#764, which brought alembic in; no upstream issue asks to change it).
+    tests/test_grading_upstream.py fails if that function goes or its answer differs from ours.
+    """
     import nbgrader.api
 
     nbgrader.api.get_alembic_version = _alembic_head
+
+
+def skip_iri_grammar() -> None:
+    """Keep jsonschema from compiling its IRI grammar in this process (about a second of CPU).
+
+    jsonschema imports ``rfc3987_syntax`` for its ``iri`` format checker, which builds a lark
+    grammar when jsonschema is imported (upstream: python-jsonschema/jsonschema#1428; #1521
+    proposes a lazily loading fork). nbformat's notebook schema has no ``iri`` format, so nothing is
+    lost. Called only where the process is ours: at the start of a worker process (worker.py)
+    and of the ``pgcourse`` commands that read notebooks (cli.py); tests/test_grading_upstream.py fails when jsonschema stops
+    importing the module (then this can go) or when a notebook stops validating without it.
+    """
+    sys.modules.setdefault("rfc3987_syntax", None)
 
 
 def _quiet_nbgrader_log(converter) -> None:

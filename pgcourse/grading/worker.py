@@ -43,7 +43,7 @@ from pathlib import Path
 
 from . import tamper
 from .collect import Submission, stage
-from .course import course_config, fast_gradebooks, feedback_converter
+from .course import course_config, fast_gradebooks, feedback_converter, skip_iri_grammar
 
 KERNEL_NAME = "pgcourse-grading"
 
@@ -194,6 +194,7 @@ def run(job_dir: Path) -> dict:
 
 def serve() -> None:
     """Grade the job folders named on standard input, one per line; answer each with 'done'."""
+    skip_iri_grammar()
     # answers go to a private copy of stdout; whatever else writes to stdout (nbgrader, the
     # kernels this process starts) goes to stderr, the log, and cannot garble an answer
     reply = os.fdopen(os.dup(1), "w")
