@@ -26,7 +26,7 @@ test: $(STAMP)
 
 grade: $(STAMP)
 	$(BIN)/pgcourse grade samples/submissions --assignment 00-intro --out grading-out
-	@echo "Grades: $(CURDIR)/grading-out/grades.csv; class report: $(CURDIR)/grading-out/report.html; feedback: $(CURDIR)/grading-out/feedback/"
+	@echo "Grades: $(CURDIR)/grading-out/grades.csv; class report: $(CURDIR)/grading-out/report.html; to send to the students: $(CURDIR)/grading-out/for-students/ (never grading-out/instructor/: it holds the hidden tests)"
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'

@@ -42,7 +42,7 @@ def grade_instructor(name: str, jobs: int) -> tuple[list[dict], dict, dict, floa
         rows = grade(Path(tmp) / "submissions", name, Path(tmp) / "out", solutions=SOLUTIONS, jobs=jobs,
                      echo=lambda s: None)
         seconds = time.perf_counter() - start
-        book = ClassBook(Path(tmp) / "out" / "course", name)
+        book = ClassBook(Path(tmp) / "out" / "instructor", name)
         return rows, book.reference, {s: i.get("cells", {}) for s, i in book.students.items()}, seconds
 
 

@@ -81,7 +81,7 @@ def test_blank_release_scores_zero_without_grader_error(name, tmp_path_factory):
     row = rows["blank"]
     assert row["status"] == "graded", f"blank release was {row['status']}: {row['reason']}"
     assert float(row["total"]) == 0, {k: v for k, v in row.items() if k in autograded_cells(name)}
-    assert (out / "feedback" / "blank.html").exists()
+    assert (out / "for-students" / "blank.html").exists()
 
 
 @pytest.mark.parametrize("name", PARAMS)

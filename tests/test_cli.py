@@ -93,7 +93,8 @@ def test_make_grade_on_the_samples(tmp_path, capsys):
     assert code == 0
     printed = capsys.readouterr().out
     assert "3 of 3 submissions graded in this run" in printed and "class total: 3 graded" in printed
-    assert "totals:" in printed and f"class report: {out / 'report.html'}" in printed
+    assert "totals (autograded points;" in printed and f"class report: {out / 'report.html'}" in printed
+    assert f"send to the students: {out / 'for-students'}/" in printed
     with open(out / "grades.csv", newline="") as f:
         rows = {r["student"]: r for r in csv.DictReader(f)}
     autograded = float(rows["correct"]["max"]) - 2  # the written answer (2 points) is graded by hand
@@ -102,8 +103,8 @@ def test_make_grade_on_the_samples(tmp_path, capsys):
     assert float(rows["partly-wrong"]["test_reward_to_go"]) == 0
     assert float(rows["empty"]["total"]) == 0
     assert rows["correct"]["manual_pending"] == "written_why_stochastic"
-    assert sorted(p.name for p in (out / "feedback").iterdir()) == ["correct.html", "empty.html", "mathjax",
-                                                                    "partly-wrong.html"]
+    assert sorted(p.name for p in (out / "for-students").iterdir()) == ["correct.html", "empty.html", "mathjax",
+                                                                        "partly-wrong.html"]
     assert "data:image/png;base64," in (out / "report.html").read_text()
     for student, row in rows.items():
         results = check(ROOT / "samples" / "submissions" / student / "00-intro" / "00-intro.ipynb", progress=False)

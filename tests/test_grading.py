@@ -11,7 +11,10 @@ below.
 import csv
 import re
 import shutil
+import subprocess
+import sys
 import zipfile
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -56,7 +59,7 @@ def hostile(tmp_path_factory):
 
 
 def autograded(result, student):
-    return nbformat.read(result.out / "course" / "autograded" / student / "tiny" / "tiny.ipynb", as_version=4)
+    return nbformat.read(result.out / "instructor" / "autograded" / student / "tiny" / "tiny.ipynb", as_version=4)
 
 
 def outputs_text(nb):
@@ -112,9 +115,15 @@ def test_every_student_has_a_row_and_a_feedback_page(hostile):
     with open(hostile.out / "grades.csv", newline="") as f:
         header = next(csv.reader(f))
     assert header == ["student", "test_add", "test_discounted", "written_why", "total", "max", "status",
-                      "reason", "manual_pending"]
+                      "reason", "manual_pending", "time_limits"]
     for student in CASES:
-        assert (hostile.out / "feedback" / f"{student}.html").stat().st_size > 0
+        assert (hostile.out / "for-students" / f"{student}.html").stat().st_size > 0
+    # what goes to the students is one folder, and nothing else is in it; the summary names it
+    assert sorted(p.name for p in (hostile.out / "for-students").iterdir()) == \
+        sorted([f"{s}.html" for s in CASES] + ["mathjax"])
+    assert sorted(p.name for p in hostile.out.iterdir()) == ["for-students", "grades.csv", "instructor", "report.html"]
+    assert f"send to the students: {hostile.out / 'for-students'}/" in hostile.summary
+    assert f"nothing else: {hostile.out / 'instructor'}/ holds the hidden tests" in hostile.summary
 
 
 def test_summary_counts_and_slowest(hostile):
@@ -133,19 +142,19 @@ def test_student_code_cannot_reach_instructor_files_or_other_students(hostile):
 
 
 def test_feedback_has_no_hidden_tests_and_short_tracebacks(hostile):
-    for page in (hostile.out / "feedback").glob("*.html"):
+    for page in (hostile.out / "for-students").glob("*.html"):
         text = page.read_text()
         assert not [h for h in HIDDEN if h in text], page.name
         assert "Traceback (most recent call last)" not in text, page.name
         assert "BEGIN HIDDEN TESTS" not in text, page.name
-    assert "calls the reference implementation" in (hostile.out / "feedback" / "calls-reference.html").read_text()
-    assert "could not be graded automatically" in (hostile.out / "feedback" / "not-json.html").read_text()
+    assert "calls the reference implementation" in (hostile.out / "for-students" / "calls-reference.html").read_text()
+    assert "could not be graded automatically" in (hostile.out / "for-students" / "not-json.html").read_text()
 
 
 def test_timeouts_are_explained_flagged_and_listed(hostile):
-    page = (hostile.out / "feedback" / "infinite-loop.html").read_text()
+    page = (hostile.out / "for-students" / "infinite-loop.html").read_text()
     assert "This cell took longer than the 6 s limit (it was stopped after 6." in page
-    for path in (hostile.out / "feedback").glob("*.html"):
+    for path in (hostile.out / "for-students").glob("*.html"):
         text = path.read_text()
         assert "KeyboardInterrupt" not in text and "CellTimeoutError" not in text, path.name
     assert "flagged  infinite-loop: time limit: test_add took longer than its 6 s limit" in hostile.summary
@@ -155,7 +164,7 @@ def test_timeouts_are_explained_flagged_and_listed(hostile):
 
 
 def test_feedback_names_tests_says_pending_and_loads_nothing_from_elsewhere(hostile):
-    page = (hostile.out / "feedback" / "calls-reference.html").read_text()
+    page = (hostile.out / "for-students" / "calls-reference.html").read_text()
     toc = page[page.index('<div id="toc">'):page.index("</ol>")]
     assert "Test cell" not in toc
     assert '<code>test_add</code></a>: 1.0 / 1.0' in toc and '<code>test_discounted</code></a>: 0.0 / 2.0' in toc
@@ -165,18 +174,25 @@ def test_feedback_names_tests_says_pending_and_loads_nothing_from_elsewhere(host
     assert ("A hidden test failed (its code is not shown): AssertionError: discounted calls the reference "
             "implementation") in page
     assert "white-space: pre-wrap" in page
-    for path in (hostile.out / "feedback").glob("*.html"):
+    for path in (hostile.out / "for-students").glob("*.html"):
         text = path.read_text()
         remote = re.findall(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//|url\(\s*["']?(?:https?:)?//""", text)
         assert not remote, (path.name, remote)
     assert 'src="mathjax/tex-chtml.js"' in page
-    assert (hostile.out / "feedback" / "mathjax" / "tex-chtml.js").stat().st_size > 500_000
-    assert list((hostile.out / "feedback" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2").glob("*.woff"))
+    assert (hostile.out / "for-students" / "mathjax" / "tex-chtml.js").stat().st_size > 500_000
+    assert list((hostile.out / "for-students" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2").glob("*.woff"))
 
 
 def test_class_report(hostile):
     report = (hostile.out / "report.html").read_text()
-    assert '<img alt="histogram of the totals" src="data:image/png;base64,' in report
+    # written answers still to grade by hand are not zeros: the totals are the autograded points, of 3
+    auto = sorted(float(r["test_add"]) + float(r["test_discounted"]) for r in hostile.rows.values())
+    pending = sum(bool(r["manual_pending"]) for r in hostile.rows.values())
+    assert pending > 0
+    median = f"{auto[len(auto) // 2]:g}"
+    assert f'<img alt="histogram of the autograded points: median {median} of 3" src="data:image/png;base64,' in report
+    assert (f"<p>median {median} of 3; mean {sum(auto) / len(auto):.2f} (autograded points; written answers "
+            f"(2 points) still to grade by hand for {pending} of {len(CASES)} students, not counted yet)</p>") in report
     full = {cell: sum(float(r[cell]) == points for r in hostile.rows.values())
             for cell, points in (("test_add", 1), ("test_discounted", 2))}
     n = len(hostile.rows)
@@ -196,7 +212,8 @@ def test_class_report(hostile):
     assert not [h for h in HIDDEN if h in report]
     assert not re.findall(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//""", report)
     text = hostile.summary
-    assert "totals:" in text and "test_add: " in text and "full marks; most common failure" in text
+    assert "totals (autograded points; written answers (2 points) still to grade by hand" in text
+    assert "test_add: " in text and "full marks; most common failure" in text
     assert "slowest cells: infinite-loop test_add 6." in text
 
 
@@ -236,7 +253,7 @@ def test_output_is_capped_in_graded_copy_and_feedback(hostile):
                     if c.metadata.get("nbgrader", {}).get("grade_id") == "add")
     printed = sum(len(o.get("text", "")) for o in add_cell.outputs)
     assert 20_000 <= printed < 20_200 and "output truncated by the grader" in add_cell.outputs[0]["text"]
-    assert (hostile.out / "feedback" / "huge-print.html").stat().st_size < 500_000
+    assert (hostile.out / "for-students" / "huge-print.html").stat().st_size < 500_000
 
 
 def test_rerun_keeps_grades_grades_only_late_ones_and_exports_manual_scores(hostile):
@@ -250,19 +267,31 @@ def test_rerun_keeps_grades_grades_only_late_ones_and_exports_manual_scores(host
     assert late.summary.startswith(f"1 of {len(CASES) + 1} submissions graded in this run")
     assert float(late.rows["late"]["total"]) == 3
     assert {s: r for s, r in late.rows.items() if s != "late"} == hostile.rows
+    # one late submission: the limits of its class, from the class's measurement, no new reference run
+    assert "time limits: reused the reference run of " in late.summary, late.summary
+    assert late.rows["late"]["time_limits"] == hostile.rows["correct"]["time_limits"]
+    assert hostile.rows["correct"]["time_limits"].startswith("reference run of ")
+    assert not (hostile.out.parent / "late-reference").exists()
 
     # a written answer graded by hand, as formgrader's grade handler records it, then exported
     from nbgrader.api import Gradebook
 
     assert late.rows["late"]["manual_pending"] == "written_why"
-    with Gradebook(f"sqlite:///{hostile.out / 'course' / 'gradebook.db'}") as gb:
+    with Gradebook(f"sqlite:///{hostile.out / 'instructor' / 'gradebook.db'}") as gb:
         grade_ = gb.find_grade("written_why", "tiny", "tiny", "late")
         grade_.manual_score = 1.5
         grade_.needs_manual_grade = False
         gb.db.commit()
     rows = {r["student"]: r for r in export(hostile.out, "tiny")}
     assert (rows["late"]["written_why"], rows["late"]["total"], rows["late"]["manual_pending"]) == ("1.5", "4.5", "")
-    assert "1.5" in (hostile.out / "feedback" / "late.html").read_text()
+    assert "1.5" in (hostile.out / "for-students" / "late.html").read_text()
+
+
+def test_nbgrader_export_in_the_course_folder_writes_the_same_table(hostile, tmp_path):
+    """The course folder's nbgrader_config.py names the course's export plugin (grades_csv.py)."""
+    subprocess.run([sys.executable, "-m", "nbgrader", "export", "--to", str(tmp_path / "export.csv")],
+                   cwd=hostile.out / "instructor", check=True, capture_output=True)
+    assert (tmp_path / "export.csv").read_text() == (hostile.out / "grades.csv").read_text()
 
 
 def test_lms_zip_is_collected_and_graded_and_redo_grades_all_again(tmp_path):
@@ -336,3 +365,59 @@ def test_static_scan_finds_patching_and_leaves_ordinary_code_alone(tmp_path):
     assert not [f for f in flags if f.startswith("cell 1 ")], flags
     assert sorted(flags) == ["cell 2 changes __builtins__[...]", "cell 2 imports unittest.mock",
                              "cell 2 replaces checks.assert_close", "cell 2 setattr() on np.testing"]
+
+
+def test_failures_are_grouped_by_kind_with_an_example():
+    from pgcourse.grading.report import cell_stats, failure_kind
+
+    assert failure_kind("AssertionError: discounted([1, 1], 0.5) is wrong: 1.25 != 1.5") == \
+        "AssertionError: discounted([#, #], #) is wrong: # != #"
+    assert failure_kind("AssertionError: hidden test, an unfinished last episode: 3.0 != 2.5") == \
+        "AssertionError: hidden test, an unfinished last episode: ..."
+    assert failure_kind("NameError: name 'x2' is not defined") == "NameError: name 'x2' is not defined"
+    messages = {"ann": "AssertionError: got 1.25, expected 1.5", "bob": "AssertionError: got -3e-05, expected 1.5",
+                "cy": "hidden test: AssertionError: hidden test, gamma 0: 0.1 != 0.0",
+                "dee": "hidden test: AssertionError: hidden test, gamma 0: 7 != 0.0", "eve": "ValueError: bad shape (3,)"}
+    book = SimpleNamespace(
+        notebook_cells=lambda: ("nb", [("test_a", 2.0, False)]),
+        students={s: {"status": "graded", "cells": {"test_a": {"error": m}}} for s, m in messages.items()})
+    rows = [{"student": s, "test_a": "0", "manual_pending": ""} for s in messages]
+    (stats,) = cell_stats(book, rows)
+    assert stats["failures"] == [
+        ("AssertionError: got #, expected #", 2, messages["ann"]),
+        ("hidden test: AssertionError: hidden test, gamma 0: ...", 2, messages["cy"]),
+        ("ValueError: bad shape (#,)", 1, messages["eve"])]
+
+
+def test_pending_written_answers_are_left_out_of_the_totals_until_graded():
+    from pgcourse.grading.report import totals
+
+    book = SimpleNamespace(notebook_cells=lambda: ("nb", [("test_a", 3.0, False), ("why", 2.0, True)]))
+    rows = [{"test_a": "3", "why": "0", "total": "3", "manual_pending": "why"},
+            {"test_a": "1", "why": "2", "total": "3", "manual_pending": ""}]
+    points, maximum, what = totals(book, rows)
+    assert (points, maximum) == ([3.0, 1.0], 3.0)
+    assert what.endswith("still to grade by hand for 1 of 2 students, not counted yet")
+    rows[0]["manual_pending"], rows[0]["why"], rows[0]["total"] = "", "1", "4"
+    assert totals(book, rows) == ([4.0, 3.0], 5.0, "total")
+
+
+def test_a_reference_measurement_is_reused_only_on_the_same_key_load_and_recent():
+    from pgcourse.grading.timing import Reference, recent_reference
+
+    key = {"notebook": "ab12", "machine": "m (2 cores, x86_64)", "jobs": 2, "limits": {"cell_timeout": 30}}
+    now = datetime(2026, 1, 2, 12, 0, tzinfo=timezone.utc)
+    saved = Reference(copies=2, seconds=10.0, limits={"test_a": 40.0}, submission_timeout=600, key=key,
+                      measured_at=(now - timedelta(hours=3)).isoformat()).as_dict()
+    reused = recent_reference(saved, key, copies=1, max_age_hours=24, now=now)
+    assert reused.reused and reused.limits == {"test_a": 40.0} and reused.label() == \
+        f"reference run of {saved['measured_at']} on m (2 cores, x86_64), 2 at once"
+    assert "reused" not in saved
+    for other in ({**key, "notebook": "cd34"}, {**key, "machine": "n (2 cores, x86_64)"}, {**key, "jobs": 4},
+                  {**key, "limits": {"cell_timeout": 10}}):
+        assert recent_reference(saved, other, copies=1, max_age_hours=24, now=now) is None, other
+    assert recent_reference(saved, key, copies=3, max_age_hours=24, now=now) is None  # a heavier load
+    assert recent_reference(saved, key, copies=1, max_age_hours=2, now=now) is None  # too old
+    assert recent_reference(saved, key, copies=1, max_age_hours=24, now=now - timedelta(hours=4)) is None  # future
+    assert recent_reference({**saved, "problems": ["x"]}, key, copies=1, max_age_hours=24, now=now) is None
+    assert recent_reference(saved, key, copies=1, max_age_hours=0, now=now) is None  # --remeasure

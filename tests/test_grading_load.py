@@ -45,7 +45,7 @@ def test_a_loaded_machine_costs_no_points(tmp_path, busy_cores):
     assert all(hog.poll() is None for hog in busy_cores), "the busy processes should run throughout"
     for row in rows:
         assert (row["test_count_primes"], row["status"]) == ("2", "graded"), (row, printed[0])
-    reference = ClassBook(tmp_path / "out" / "course", "slow").reference
+    reference = ClassBook(tmp_path / "out" / "instructor", "slow").reference
     assert reference["copies"] == 2 and not reference["problems"]
     # the cell's limit is four times its time in the reference run, above the 1 s default
     assert reference["limits"]["test_count_primes"] == pytest.approx(4 * reference["times"]["test_count_primes"], abs=0.1)

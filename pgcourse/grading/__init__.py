@@ -3,7 +3,8 @@
 * :func:`release` — regenerate ``exercises/`` from ``solutions/`` (course.py)
 * :func:`check` — run a student's notebook and report its visible tests (check.py)
 * :func:`grade` — autograde a class, isolated and in parallel, into grades.csv and feedback
-  (grade.py, with collect.py, worker.py, sandbox.py, guard.py, tamper.py, classbook.py)
+  (grade.py, with collect.py, worker.py, timing.py, sandbox.py, guard.py, tamper.py,
+  output.py, classbook.py, grades_csv.py, report.py)
 * :func:`export` — rewrite grades.csv and the feedback after manual grading (classbook.py)
 
 Importing this package is cheap; nbgrader is imported when a function needs it.
@@ -31,23 +32,22 @@ def grade(submissions, assignment, out, **kwargs):
 
 
 def export(out, assignment):
-    """Rewrite ``out/grades.csv`` and ``out/feedback/`` from the class gradebook.
+    """Rewrite ``out/grades.csv`` and ``out/for-students/`` from the class gradebook.
 
-    Run it after grading written answers by hand in nbgrader's formgrader (in ``out/course``).
+    Run it after grading written answers by hand in nbgrader's formgrader (in ``out/instructor``).
     """
-    from .classbook import ClassBook
+    import shutil
+
+    from .classbook import ClassBook, Layout
     from .course import fast_gradebooks
 
     fast_gradebooks()
-    out = Path(out)
-    book = ClassBook(out / "course", assignment)
+    layout = Layout(Path(out))
+    layout.adopt_old_layout()
+    book = ClassBook(layout.instructor, assignment)
     if not book.students:
         raise FileNotFoundError(f"{out}: no graded class for {assignment} here")
     for student in book.students:  # manual grades change the feedback pages
-        page = book.root / "feedback" / student
-        if page.exists():
-            import shutil
-
-            shutil.rmtree(page)
-    book.feedback(out / "feedback")
-    return book.export(out / "grades.csv")
+        shutil.rmtree(book.root / "feedback" / student, ignore_errors=True)
+    book.feedback(layout.for_students)
+    return book.export(layout.grades)

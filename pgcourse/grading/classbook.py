@@ -1,50 +1,96 @@
-"""The class's nbgrader course directory in ``OUT/course``: one gradebook, written from one place.
+"""The output folder of a graded class, and its nbgrader course folder: one gradebook, written from one place.
 
 ::
 
-    OUT/course/nbgrader_config.py      so that nbgrader's tools (formgrader, export) work here
-    OUT/course/source/<assignment>/    the instructor notebook this class was graded against
-    OUT/course/gradebook.db            every student's scores, and the manual grades
-    OUT/course/autograded/<student>/<assignment>/<notebook>.ipynb
-    OUT/course/feedback/<student>/<assignment>/<notebook>.html
-    OUT/course/pgcourse-state.json     status, reasons and input digest of each student
+    OUT/for-students/<student>.html    each student's feedback page: the one folder to send,
+    OUT/for-students/mathjax/          with the MathJax copy the pages load (feedback.py)
+    OUT/grades.csv                     the grade table (grades_csv.py)
+    OUT/report.html                    the class report (report.py)
+    OUT/instructor/                    never to be shared: the nbgrader course folder, with
+        nbgrader_config.py             so that nbgrader's tools (formgrader, export) work here
+        source/<assignment>/           the instructor notebook this class was graded against
+        gradebook.db                   every student's scores, the manual grades, the hidden tests
+        autograded/<student>/<assignment>/<notebook>.ipynb
+        feedback/<student>/<assignment>/<notebook>.html
+        pgcourse-state.json            status, reasons, input digest and timing of each student
+        logs/                          what nbgrader reported for each student
 
 Workers grade in copies of the release's gradebook; their scores reach this gradebook only
 through :meth:`ClassBook.record`, called from the grader's main thread.
+
+Two stores, because each holds what the other cannot: ``gradebook.db`` is nbgrader's own
+database (formgrader and ``nbgrader export`` read and write it, and nbgrader's migrations own
+its schema, so no table of ours can go in it), and it has no place for what the grader knows
+about a submission beyond its scores: its status and reasons, the digest of the staged
+notebook (to grade only what changed), the time of each cell and the reference measurement
+its limits came from. Those are in ``pgcourse-state.json``, written only by this class.
 """
 
 from __future__ import annotations
 
-import csv
 import html
 import json
 import shutil
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 from .course import course_config, feedback_converter, generate, same_tree
 
+STATE_FILE = "pgcourse-state.json"
+
 CONFIG = '''"""nbgrader course directory of one graded class (made by pgcourse grade)."""
+
+from pgcourse.grading.course import configure_course_tools
 
 c = get_config()  # noqa: F821
 c.CourseDirectory.root = "."
 c.CourseDirectory.source_directory = "source"
 c.CourseDirectory.release_directory = "release"
 c.CourseDirectory.db_url = "sqlite:///gradebook.db"
-# feedback never shows the hidden tests (nbgrader leaks them by default); the course's page
-# template (pgcourse/grading/feedback.py)
-c.GenerateFeedback.preprocessors = [
-    "pgcourse.grading.feedback.GetGradesAndPending",
-    "nbgrader.preprocessors.ClearHiddenTests",
-    "nbconvert.preprocessors.CSSHTMLHeaderPreprocessor",
-]
-import os, nbgrader, pgcourse.grading.feedback as _feedback  # noqa: E401,E402
-c.HTMLExporter.template_name = _feedback.TEMPLATE
-c.HTMLExporter.extra_template_basedirs = [
-    str(_feedback.TEMPLATES),
-    os.path.join(os.path.dirname(nbgrader.__file__), "server_extensions", "formgrader", "templates"),
-]
+configure_course_tools(c)  # the course's feedback pages and grades.csv, as pgcourse makes them
 '''
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The paths of an output folder (see the module docstring)."""
+
+    out: Path
+
+    @property
+    def for_students(self) -> Path:
+        return Path(self.out) / "for-students"
+
+    @property
+    def instructor(self) -> Path:
+        return Path(self.out) / "instructor"
+
+    @property
+    def logs(self) -> Path:
+        return self.instructor / "logs"
+
+    @property
+    def grades(self) -> Path:
+        return Path(self.out) / "grades.csv"
+
+    @property
+    def report(self) -> Path:
+        return Path(self.out) / "report.html"
+
+    def adopt_old_layout(self) -> None:
+        """Move an output folder of an earlier version (``course/``, ``feedback/``) into place."""
+        for old, new in (("course", self.instructor), ("feedback", self.for_students)):
+            if (Path(self.out) / old).is_dir() and not new.exists():
+                (Path(self.out) / old).rename(new)
+
+
+def grade_cells(gradebook, assignment: str) -> list[tuple[str, float, bool]]:
+    """[(grade_id, max points, graded by hand?)] of the assignment's notebook, in notebook order."""
+    notebook = gradebook.find_assignment(assignment).notebooks[0]
+    order = {c.name: i for i, c in enumerate(notebook.source_cells)}
+    cells = sorted(notebook.grade_cells, key=lambda c: order.get(c.name, 0))
+    return [(c.name, float(c.max_score), c.cell_type == "markdown") for c in cells]
 
 
 class SourceChanged(Exception):
@@ -56,7 +102,7 @@ class ClassBook:
         self.root = Path(root)
         self.assignment = assignment
         self.db = self.root / "gradebook.db"
-        self.state_file = self.root / "pgcourse-state.json"
+        self.state_file = self.root / STATE_FILE
         self.state = json.loads(self.state_file.read_text()) if self.state_file.exists() else {}
 
     @property
@@ -94,11 +140,7 @@ class ClassBook:
     def notebook_cells(self):
         """(notebook name, [(grade_id, max points, graded by hand?)]) in notebook order."""
         with self.gradebook() as gb:
-            assignment = gb.find_assignment(self.assignment)
-            notebook = assignment.notebooks[0]
-            order = {c.name: i for i, c in enumerate(notebook.source_cells)}
-            cells = sorted(notebook.grade_cells, key=lambda c: order.get(c.name, 0))
-            return notebook.name, [(c.name, float(c.max_score), c.cell_type == "markdown") for c in cells]
+            return gb.find_assignment(self.assignment).notebooks[0].name, grade_cells(gb, self.assignment)
 
     @property
     def reference(self) -> dict:
@@ -112,12 +154,14 @@ class ClassBook:
     def _save_state(self) -> None:
         self.state_file.write_text(json.dumps(self.state, indent=1, sort_keys=True))
 
-    def record(self, student: str, status: str, reasons: list[str], digest: str, result=None) -> None:
+    def record(self, student: str, status: str, reasons: list[str], digest: str, result=None,
+               time_limits: str = "") -> None:
         """Write one student's outcome into the class gradebook and the state file.
 
         ``result`` is the worker.SubmissionResult (scores, graded notebook, feedback page), or
         None for a submission that could not be graded: with no scores it scores 0 everywhere.
         Manual grades survive a regrade of the same notebook and are cleared for a new one.
+        ``time_limits`` names the reference measurement the limits came from (grades.csv).
         """
         previous = self.students.get(student, {})
         same_input = previous.get("digest") == digest
@@ -145,7 +189,7 @@ class ClassBook:
                 (target / self.assignment / f"{result.notebook}.{suffix}").write_text(text, encoding="utf-8")
         self.students[student] = {"status": status, "reason": "; ".join(reasons), "digest": digest,
                                   "seconds": round(result.seconds if result else 0.0, 2),
-                                  "cells": result.cells if result else {}}
+                                  "cells": result.cells if result else {}, "time_limits": time_limits}
         self._save_state()
 
     def feedback(self, out: Path) -> None:
@@ -178,37 +222,11 @@ class ClassBook:
                 (out / f"{student}.html").write_text(failure_page(student, self.assignment, info["reason"]))
 
     def export(self, path: Path) -> list[dict]:
-        """Write the grade table (one row per student) to ``path`` and return its rows.
+        """Write the grade table (grades_csv.py) to ``path`` and return its rows."""
+        from .grades_csv import GradesCsv
 
-        Columns: student, one per graded cell (points), total, max, status, reason,
-        manual_pending (written answers still to be graded by hand).
-        """
-        _, cells = self.notebook_cells()
-        rows = []
         with self.gradebook() as gb:
-            for student in sorted(self.students):
-                info = self.students[student]
-                row = {"student": student}
-                pending = []
-                submission = gb.find_submission(self.assignment, student)
-                scores = {g.name: g for nb in submission.notebooks for g in nb.grades}
-                for name, _, _ in cells:
-                    grade = scores[name]
-                    row[name] = f"{float(grade.score):g}"
-                    if grade.needs_manual_grade:
-                        pending.append(name)
-                row["total"] = f"{sum(float(scores[n].score) for n, _, _ in cells):g}"
-                row["max"] = f"{sum(m for _, m, _ in cells):g}"
-                row["status"] = info["status"]
-                row["reason"] = info["reason"]
-                row["manual_pending"] = " ".join(pending)
-                rows.append(row)
-        fields = ["student", *[n for n, _, _ in cells], "total", "max", "status", "reason", "manual_pending"]
-        with open(path, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields)
-            writer.writeheader()
-            writer.writerows(rows)
-        return rows
+            return GradesCsv(to=str(path), assignment=[self.assignment]).export(gb)
 
 
 def failure_page(student: str, assignment: str, reason: str) -> str:

@@ -31,12 +31,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .classbook import ClassBook
+from .classbook import ClassBook, Layout
 from .collect import ZIP_PATTERN, Submission, find_submissions, unzip_submissions
 from .course import generate
 from .report import run_summary, text_summary, write_report
 from .sandbox import can_fence, hidden_paths
-from .timing import FACTOR, RERUN_FACTOR, measure_reference
+from .timing import FACTOR, RERUN_FACTOR, REUSE_HOURS, reference_for
 from .worker import Job, SubmissionResult, Workspace, grade_many
 
 
@@ -67,17 +67,21 @@ def default_jobs() -> int:
 
 def grade(submissions, assignment: str, out, solutions="solutions", jobs: int | None = None,
           redo: bool = False, limits: Limits = Limits(), zip_pattern: str = ZIP_PATTERN,
-          echo=print) -> list[dict]:
+          reuse_reference_hours: float = REUSE_HOURS, echo=print) -> list[dict]:
     """Grade ``submissions`` (a folder or an LMS zip) for ``assignment`` into ``out``.
 
-    Writes ``out/grades.csv``, ``out/feedback/<student>.html`` and ``out/report.html``, keeps
-    the class's nbgrader course folder in ``out/course`` and returns the rows of the grade table.
+    Writes the output folder classbook.py lays out (``for-students/``, the one folder to send;
+    ``grades.csv``, ``report.html`` and ``instructor/``, never to be shared) and returns the
+    rows of the grade table. A reference measurement at most ``reuse_reference_hours`` old with
+    the same key is used again (timing.py; 0: always measure).
     """
     submissions, out, solutions = Path(submissions).resolve(), Path(out).resolve(), Path(solutions).resolve()
     check_inputs(submissions, assignment, solutions)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)  # other students' grades and code: for the instructor only
-    book = ClassBook(out / "course", assignment)
+    layout = Layout(out)
+    layout.adopt_old_layout()
+    book = ClassBook(layout.instructor, assignment)
     book.open(solutions, restart=redo)
     notebook, _ = book.notebook_cells()
     jobs = jobs or default_jobs()
@@ -96,20 +100,22 @@ def grade(submissions, assignment: str, out, solutions="solutions", jobs: int | 
         todo, outcomes = stage_all(subs, book, space, job, redo)
         reference = None
         if todo:
-            logs = out / "course" / "logs"
-            logs.mkdir(parents=True, exist_ok=True)
-            reference = measure_reference(space, job, min(jobs, len(todo)), limits, logs)
+            layout.logs.mkdir(parents=True, exist_ok=True)
+            reference = reference_for(book.reference, space, job, jobs, min(jobs, len(todo)), limits, layout.logs,
+                                      reuse_reference_hours)
             book.save_reference(reference.as_dict())
             job.cell_limits = reference.limits
             for sub, job_dir in todo:
                 job.student = sub.student
                 job.save(job_dir / "job.json")
-            outcomes += run_all(todo, book, jobs, reference.submission_timeout, logs, space)
-        book.feedback(out / "feedback")
-    rows = book.export(out / "grades.csv")
-    write_report(book, rows, out / "report.html")
+            outcomes += run_all(todo, book, jobs, reference, layout.logs, space)
+        book.feedback(layout.for_students)
+    rows = book.export(layout.grades)
+    write_report(book, rows, layout.report)
     echo(run_summary(outcomes, rows, len(subs), time.monotonic() - started, job, reference) + "\n"
-         + text_summary(book, rows) + f"\nclass report: {out / 'report.html'}")
+         + text_summary(book, rows) + f"\nclass report: {layout.report}\n"
+         + f"send to the students: {layout.for_students}/ (each their own <student>.html, with the mathjax/ "
+           f"folder beside it); nothing else: {layout.instructor}/ holds the hidden tests")
     return rows
 
 
@@ -158,9 +164,11 @@ def again_alone(job_dir: Path, space: Workspace) -> None:
     (job_dir / "result.json").unlink(missing_ok=True)
 
 
-def run_all(todo, book: ClassBook, jobs: int, submission_timeout: float, logs: Path, space: Workspace) -> list[Outcome]:
-    """Grade ``todo`` [(sub, job folder)] ``jobs`` at a time, then again alone what ran over a
-    time limit; record each outcome from this thread."""
+def run_all(todo, book: ClassBook, jobs: int, reference, logs: Path, space: Workspace) -> list[Outcome]:
+    """Grade ``todo`` [(sub, job folder)] ``jobs`` at a time under the limits of ``reference``
+    (a timing.Reference), then again alone what ran over a time limit; record each outcome
+    from this thread."""
+    submission_timeout = reference.submission_timeout
     subs = {sub.student: sub for sub, _ in todo}
     job_dirs = {sub.student: job_dir for sub, job_dir in todo}
     graded = {r.student: r for r in grade_many(list(job_dirs.values()), jobs, submission_timeout, logs, "grading")}
@@ -183,7 +191,8 @@ def run_all(todo, book: ClassBook, jobs: int, submission_timeout: float, logs: P
         outcome = judge(subs[student], graded[student], *notes.get(student, (None, None)))
         if not graded[student].failure:
             (logs / f"{student}.log").write_text("\n".join(graded[student].log))
-        book.record(student, outcome.status, outcome.reasons, subs[student].digest, graded[student])
+        book.record(student, outcome.status, outcome.reasons, subs[student].digest, graded[student],
+                    time_limits=reference.label())
         outcomes.append(outcome)
     return outcomes
 

@@ -5,6 +5,15 @@ test cells most students fail and with what message (the first line only; a hidd
 never appears), which submissions need a human look and why, and which cells were slowest
 against their time limits. Everything is in the one HTML file (the histogram is an embedded
 PNG); the page loads nothing from anywhere.
+
+Failures are counted by their kind, not their exact text: two students whose code is wrong in
+the same way rarely get the same numbers in the message. The kind of a failure is the case
+label of a hidden test (``hidden test, <case>:`` from ``checks.case``) or, without one, the
+message with its numbers masked (:func:`failure_kind`); each kind is shown with one example.
+
+Until every written answer is graded by hand, the totals (median, mean, histogram) are the
+autograded points out of the autograded maximum, and the report says how many written
+answers are still pending: a pending answer is not a zero.
 """
 
 from __future__ import annotations
@@ -12,8 +21,22 @@ from __future__ import annotations
 import base64
 import html
 import io
+import re
 from collections import Counter
 from pathlib import Path
+
+NO_ERROR = "no error shown (partial credit or an earlier cell failed)"
+CASE_LABEL = re.compile(r"hidden test, [^:]+:")
+NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def failure_kind(message: str) -> str:
+    """What a failure message says, without what differs between students: up to the case
+    label of a hidden test if it has one, else the message with each number replaced by #."""
+    label = CASE_LABEL.search(message)
+    if label:
+        return message[:label.end()] + " ..."
+    return NUMBER.sub("#", message)
 
 
 def cell_stats(book, rows: list[dict]) -> list[dict]:
@@ -24,21 +47,37 @@ def cell_stats(book, rows: list[dict]) -> list[dict]:
     for name, points, manual in cells:
         scores = [float(r[name]) for r in rows]
         pending = sum(name in r["manual_pending"].split() for r in rows)
-        failures = Counter()
+        failures, examples = Counter(), {}
         for r in rows:
             if manual or float(r[name]) >= points:
                 continue
             info = book.students.get(r["student"], {})
             if info.get("status") == "failed":
                 continue  # not graded at all: listed with its reason under "Needs a look"
-            facts = info.get("cells", {}).get(name, {})
-            failures[facts.get("error") or "no error shown (partial credit or an earlier cell failed)"] += 1
+            message = info.get("cells", {}).get(name, {}).get("error") or NO_ERROR
+            kind = failure_kind(message)
+            failures[kind] += 1
+            examples.setdefault(kind, message)
         common, count = failures.most_common(1)[0] if failures else ("", 0)
         stats.append({"name": name, "points": points, "manual": manual, "n": len(rows),
                       "passed": sum(s >= points for s in scores), "mean": sum(scores) / max(1, len(scores)),
-                      "pending": pending, "failure": common, "failure_count": count,
-                      "failures": failures.most_common(3)})
+                      "pending": pending, "failure": examples.get(common, ""), "failure_count": count,
+                      "failures": [(kind, n, examples[kind]) for kind, n in failures.most_common(3)]})
     return stats
+
+
+def totals(book, rows: list[dict]) -> tuple[list[float], float, str]:
+    """(each student's points, their maximum, what they are): the totals, or the autograded
+    points only while written answers are still to grade by hand."""
+    _, cells = book.notebook_cells()
+    pending = sum(bool(r["manual_pending"]) for r in rows)
+    if not pending:
+        return [float(r["total"]) for r in rows], sum(points for _, points, _ in cells), "total"
+    auto = [name for name, _, manual in cells if not manual]
+    hand = sum(points for _, points, manual in cells if manual)
+    return ([sum(float(r[name]) for name in auto) for r in rows], sum(p for _, p, m in cells if not m),
+            f"autograded points; written answers ({hand:g} points) still to grade by hand for "
+            f"{pending} of {len(rows)} students, not counted yet")
 
 
 def slowest_cells(book, n: int = 10) -> list[tuple[str, str, float, float]]:
@@ -51,8 +90,8 @@ def slowest_cells(book, n: int = 10) -> list[tuple[str, str, float, float]]:
     return sorted(found, key=lambda t: -t[2])[:n]
 
 
-def histogram_png(totals: list[float], maximum: float) -> str:
-    """A histogram of the totals as a base64 PNG."""
+def histogram_png(totals: list[float], maximum: float, what: str = "total") -> str:
+    """A histogram of the totals (``what`` they are) as a base64 PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,7 +100,7 @@ def histogram_png(totals: list[float], maximum: float) -> str:
     fig, ax = plt.subplots(figsize=(6, 2.6), dpi=100)
     bins = min(20, max(1, int(maximum))) if maximum > 0 else 1
     ax.hist(totals, bins=bins, range=(0, maximum or 1), color="#3b6ea8", edgecolor="white")
-    ax.set_xlabel(f"total (of {maximum:g})")
+    ax.set_xlabel(f"{what.split(';')[0]} (of {maximum:g})")
     ax.set_ylabel("students")
     ax.yaxis.get_major_locator().set_params(integer=True)
     fig.tight_layout()
@@ -89,16 +128,15 @@ def text_summary(book, rows: list[dict]) -> str:
     """The short version of the report, for the terminal."""
     if not rows:
         return ""
-    maximum = float(rows[0]["max"])
-    totals = [float(r["total"]) for r in rows]
-    lines = ["totals:", *text_histogram(totals, maximum)]
+    points, maximum, what = totals(book, rows)
+    lines = [f"totals ({what}, of {maximum:g}):", *text_histogram(points, maximum)]
     for st in cell_stats(book, rows):
         if st["manual"]:
             lines.append(f"  {st['name']}: written answer, {st['pending']} of {st['n']} still to grade by hand")
             continue
         line = f"  {st['name']}: {st['passed']} of {st['n']} full marks"
         if st["failure"]:
-            line += f"; most common failure ({st['failure_count']}): {st['failure'][:120]}"
+            line += f"; most common failure ({st['failure_count']}), e.g.: {st['failure'][:120]}"
         lines.append(line)
     slow = slowest_cells(book, 3)
     if slow:
@@ -117,7 +155,9 @@ def run_summary(outcomes, rows: list[dict], n_students: int, seconds: float, job
              f"class total: {counts['graded']} graded, {counts['flagged']} flagged, {counts['failed']} failed."]
     if reference is not None:
         raised = {k: v for k, v in reference.limits.items() if v > job.cell_timeout}
-        lines.append(f"time limits: measured on the instructor notebook ({reference.copies} at once, "
+        source = (f"reused the {reference.label()} (same instructor notebook, machine, --jobs and limits; "
+                  if reference.reused else "measured on the instructor notebook (")
+        lines.append(f"time limits: {source}{reference.copies} at once, "
                      f"{reference.seconds:.1f} s): {job.cell_timeout:g} s per cell"
                      + (", " + ", ".join(f"{k} {v:g} s" for k, v in raised.items()) if raised else "")
                      + f"; {reference.submission_timeout:g} s per submission")
@@ -151,27 +191,29 @@ text-align:left;vertical-align:top}th{background:#f0f0f0}td{overflow-wrap:anywhe
 
 def write_report(book, rows: list[dict], path: Path) -> None:
     """Write the class report of ``book`` (with the rows of grades.csv) to ``path``."""
-    maximum = float(rows[0]["max"]) if rows else 0.0
-    totals = [float(r["total"]) for r in rows]
+    points, maximum, what = totals(book, rows) if rows else ([], 0.0, "total")
     counts = Counter(r["status"] for r in rows)
     parts = [f"<h1>{html.escape(book.assignment)}: class report</h1>",
              f"<p>{len(rows)} students: {counts['graded']} graded, {counts['flagged']} flagged, "
              f"{counts['failed']} failed.</p>"]
     if rows:
+        ordered = sorted(points)
+        median, mean = ordered[len(ordered) // 2], sum(points) / len(points)
         parts.append("<h2>Totals</h2>")
-        parts.append(f'<img alt="histogram of the totals" src="data:image/png;base64,{histogram_png(totals, maximum)}">')
-        ordered = sorted(totals)
-        parts.append(f"<p>median {ordered[len(ordered) // 2]:g} of {maximum:g}; mean {sum(totals) / len(totals):.2f}</p>")
+        parts.append(f'<img alt="histogram of the {html.escape(what.split(";")[0])}: median {median:g} of '
+                     f'{maximum:g}" src="data:image/png;base64,{histogram_png(points, maximum, what)}">')
+        parts.append(f"<p>median {median:g} of {maximum:g}; mean {mean:.2f} ({html.escape(what)})</p>")
     body = []
     for st in cell_stats(book, rows):
         if st["manual"]:
             body.append([st["name"], f"{st['points']:g}", "graded by hand", f"{st['mean']:.2f}",
                          f"{st['pending']} still to grade by hand"])
         else:
-            failure = "; ".join(f"{message} ({n})" for message, n in st["failures"])
+            failure = "; ".join(f"{kind} ({n})" + (f", e.g. {example}" if example != kind else "")
+                                for kind, n, example in st["failures"])
             body.append([st["name"], f"{st['points']:g}", f"{st['passed']} of {st['n']} ({st['passed'] / max(1, st['n']):.0%})",
                          f"{st['mean']:.2f}", failure])
-    parts += ["<h2>Cells</h2>", _table(["cell", "points", "full marks", "mean", "most common failures (first line, number of students)"], body)]
+    parts += ["<h2>Cells</h2>", _table(["cell", "points", "full marks", "mean", "most common failures (kind, number of students, an example)"], body)]
     attention = [[r["student"], r["status"], r["reason"]] for r in rows if r["status"] != "graded"]
     attention += [[r["student"], r["status"], r["reason"]] for r in rows
                   if r["status"] == "graded" and "time limit" in r["reason"]]

@@ -15,15 +15,27 @@ a cell that ran over again is ``flagged`` with its name, its limit and the time 
 
 Cells are named by their nbgrader ``grade_id`` or, for cells without one, their cell id
 (kept by the release, so a student's copy has the same ids as the instructor's).
+
+A measurement is used again, instead of a new reference run, when it is at most
+:data:`REUSE_HOURS` old and has the same key: the instructor notebook's SHA-256, this machine
+(host name, usable cores, architecture: :func:`this_machine`), the ``--jobs`` level and the
+limits asked for; and when it ran at least as many copies at once as this run grades
+submissions at once, and the instructor notebook scored full marks in it. So one late
+submission gets the limits its classmates got, without paying for a reference run, and a
+measurement is never carried to another machine, other solutions or a heavier load. Each row
+of grades.csv names the measurement its limits came from (:meth:`Reference.label`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from datetime import datetime
+import hashlib
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
 
 FACTOR = 4  # limit = FACTOR x the instructor's time for the cell (at least the default)
 RERUN_FACTOR = 2  # a submission that ran over is graded again alone with limits this much larger
+REUSE_HOURS = 24  # a reference measurement this recent, with the same key, is used again
 
 
 def cell_key(cell) -> str | None:
@@ -75,9 +87,59 @@ class Reference:
     limits: dict = field(default_factory=dict)  # cell name -> limit for the students
     submission_timeout: float = 0.0
     problems: list[str] = field(default_factory=list)  # the instructor notebook did not score full marks
+    key: dict = field(default_factory=dict)  # what it was measured for (reference_key)
+    measured_at: str = ""  # ISO 8601, UTC
+    reused: bool = False  # taken from an earlier run, not measured in this one (not stored)
 
     def as_dict(self) -> dict:
-        return dict(self.__dict__)
+        return {k: v for k, v in asdict(self).items() if k != "reused"}
+
+    def label(self) -> str:
+        """Which measurement this is, as grades.csv names it."""
+        return (f"reference run of {self.measured_at} on {self.key.get('machine', '?')}, "
+                f"{self.copies} at once")
+
+
+def this_machine() -> str:
+    """The machine a measurement belongs to: host name, cores this process may use, architecture."""
+    import os
+    import platform
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{platform.node()} ({cores} cores, {platform.machine()})"
+
+
+def reference_key(source_nb: Path, jobs: int, limits) -> dict:
+    """What a measurement is filed under: the instructor notebook, this machine, --jobs, the limits."""
+    return {"notebook": hashlib.sha256(Path(source_nb).read_bytes()).hexdigest(), "machine": this_machine(),
+            "jobs": jobs, "limits": asdict(limits)}
+
+
+def recent_reference(saved: dict, key: dict, copies: int, max_age_hours: float = REUSE_HOURS,
+                     now: datetime | None = None) -> Reference | None:
+    """The saved measurement (Reference.as_dict) if it may be used again (see the module
+    docstring) for grading ``copies`` submissions at once under ``key``; else None."""
+    if not saved or saved.get("key") != key or saved.get("problems") or saved.get("copies", 0) < copies:
+        return None
+    try:
+        measured = datetime.fromisoformat(saved["measured_at"])
+    except (KeyError, ValueError):
+        return None
+    age = ((now or datetime.now(timezone.utc)) - measured).total_seconds()
+    if not 0 <= age <= max_age_hours * 3600:
+        return None
+    return Reference(**saved, reused=True)
+
+
+def reference_for(saved: dict, workspace, job, jobs: int, copies: int, limits, logs,
+                  max_age_hours: float = REUSE_HOURS) -> Reference:
+    """A recent saved measurement with the same key, else a new one (:func:`measure_reference`)."""
+    key = reference_key(workspace.source_nb, jobs, limits)
+    reference = recent_reference(saved, key, copies, max_age_hours)
+    if reference is None:
+        reference = measure_reference(workspace, job, copies, limits, logs)
+        reference.key = key
+    return reference
 
 
 def measure_reference(workspace, job, copies: int, limits, logs) -> Reference:
@@ -94,7 +156,7 @@ def measure_reference(workspace, job, copies: int, limits, logs) -> Reference:
     from .collect import Submission
     from .worker import Job, grade_many
 
-    reference = Reference(copies=copies)
+    reference = Reference(copies=copies, measured_at=datetime.now(timezone.utc).isoformat(timespec="seconds"))
     ref_job = Job(**{**job.__dict__, "cell_limits": {},
                      "cell_timeout": max(limits.cell_timeout, limits.submission_timeout)})
     job_dirs = []
