@@ -31,7 +31,7 @@ class GradesCsv(CsvExportPlugin):
 
     def state(self, gradebook) -> dict:
         """The grader's state file, found beside the gradebook's sqlite file."""
-        path = Path(gradebook.db_url.removeprefix("sqlite:///")).with_name(STATE_FILE)
+        path = Path(gradebook.engine.url.database).with_name(STATE_FILE)
         return json.loads(path.read_text()) if path.exists() else {}
 
     def rows(self, gradebook) -> tuple[list[str], list[dict]]:
