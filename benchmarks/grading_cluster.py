@@ -118,7 +118,7 @@ def main() -> None:
         same = read(tmp / "local" / "grades.csv") == read(tmp / "dask" / "grades.csv")
         print(f"the same grades.csv (but the worker columns): {same}")
 
-        state = classbook.ClassBook(tmp / "dask" / "course", args.assignment).students
+        state = classbook.ClassBook(classbook.Layout(tmp / "dask").instructor, args.assignment).students
         seconds = [info["seconds"] for info in state.values() if info.get("seconds")]
         c = sum(seconds) / len(seconds)
         references = [line for line in printed[0].splitlines() if line.startswith("worker ")]
