@@ -101,4 +101,5 @@ def test_a_mistake_costs_the_points_of_its_own_test_only(name, what, cell):
     verdicts = mutation.run_isolated(cells, path.parent, timeout=1800, run=mutation.cell_verdicts)
     failed = {gid: line for gid, (verdict, line) in verdicts.items() if verdict == "failed"}
     assert list(failed) == [cell], f"{name}: {what!r} fails {failed}, not {cell} alone"
-    assert "hidden test, " in failed[cell] or "calls the reference" in failed[cell], failed[cell]
+    # the message says what failed (a visible test may be the one that catches it), and quotes no test source
+    assert failed[cell].strip() and "###" not in failed[cell], failed[cell]
