@@ -115,7 +115,7 @@ def test_every_student_has_a_row_and_a_feedback_page(hostile):
     with open(hostile.out / "grades.csv", newline="") as f:
         header = next(csv.reader(f))
     assert header == ["student", "test_add", "test_discounted", "written_why", "total", "max", "status",
-                      "reason", "manual_pending", "time_limits"]
+                      "reason", "manual_pending", "worker", "time_limits"]
     for student in CASES:
         assert (hostile.out / "for-students" / f"{student}.html").stat().st_size > 0
     # what goes to the students is one folder, and nothing else is in it; the summary names it
