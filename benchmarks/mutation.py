@@ -21,13 +21,13 @@ survivors pay for the training cells.
         # to grade with `pgcourse grade DIR --assignment 08-trust-regions` as the grader would
 """
 
-import re
-
 import argparse
+import ast
 import contextlib
 import io
 import multiprocessing
 import os
+import re
 import sys
 import time
 import traceback
@@ -416,14 +416,34 @@ def mutate(cells, mutant):
     return out
 
 
+def _parse(source):
+    try:
+        return ast.parse(source)
+    except SyntaxError:  # a mutant may not parse; it defines and uses nothing
+        return ast.Module(body=[], type_ignores=[])
+
+
+def _helpers_defined(source):
+    """The functions and classes a cell defines at its top level."""
+    return {node.name for node in _parse(source).body
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
+
+
+def _names_used(source):
+    return {node.id for node in ast.walk(_parse(source)) if isinstance(node, ast.Name)}
+
+
 def after(cells, grade_id):
-    """The cells without the test cells that come before the cell ``grade_id``.
+    """The cells without the test cells before the cell ``grade_id`` that no later cell needs.
 
     A test cell runs only the code defined above it, so a change to a later cell cannot change
-    its verdict: leaving those tests out saves their time and changes no result.
+    its verdict: leaving those tests out saves their time and changes no result.  A test cell
+    that defines a helper a later cell uses (a recording objective, say) is kept.
     """
     position = [gid for gid, _, _ in cells].index(grade_id)
-    return [c for k, c in enumerate(cells) if k > position or not c[2]]
+    used = set().union(*(_names_used(source) for _, source, _ in cells[position + 1:]))
+    return [c for k, c in enumerate(cells)
+            if k > position or not c[2] or _helpers_defined(c[1]) & used]
 
 
 def run_cells(cells, workdir):
