@@ -489,7 +489,14 @@ def test_chapter_figures_and_download_are_served(book, rendered, site_server, ch
     base, _ = site_server
     page_url = base + f"{chapter}.html"
 
-    figures = [img.get("src", "") for img in dom.select(".cell_output img")]
+    images = dom.select(".cell_output img")
+    # an animation's player (plotting.animation) has an <img> whose frames its script embeds as
+    # PNG data; the player shows them one by one, so the <img> has no file to fetch
+    players = [img for img in images if img.get("id", "").startswith("_anim_img")]
+    for img in players:
+        script = " ".join(s.get_text() for s in img.find_parent(class_="cell_output").select("script"))
+        assert script.count("data:image/png;base64,") >= 2, f"{chapter}: an animation has no frames"
+    figures = [img.get("src", "") for img in images if img not in players]
     assert figures, f"{chapter}: no figure from a code cell in the rendered page"
     for src in figures:
         status, kind, body = _fetch(urllib.parse.urljoin(page_url, src))
