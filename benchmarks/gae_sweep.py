@@ -30,6 +30,7 @@ import pandas as pd
 
 from pgcourse.algos import vpg
 from pgcourse.progress import progress
+from pgcourse.reproduce import check_rerun, record_numerics
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "gae_sweep.csv"
 GAMMAS = (0.95, 0.98, 0.99, 1.0)
@@ -53,19 +54,21 @@ def run(gamma, lam, seed, total_steps=STEPS):
 
 
 def check(cells=((0.99, 0.0), (0.99, 0.98)), seed=0, csv=OUT):
-    """Re-run ``cells`` (gamma, lam) on ``seed`` and compare with the CSV; raise if they differ."""
+    """Re-run ``cells`` (gamma, lam) on ``seed`` and compare with the CSV; raise if it is out of date.
+
+    On the machine that wrote the file the numbers must agree; on one that rounds differently the
+    live run must fall within the stored seeds' spread (``pgcourse.reproduce.check_rerun``).
+    """
     stored = pd.read_csv(csv)
     rows = []
     for gamma, lam in cells:
         live = run(gamma, lam, seed, int(stored["total_steps"].iloc[0]))
-        cached = stored[(stored["gamma"] == gamma) & (stored["lam"] == lam) & (stored["seed"] == seed)]
-        columns = ["final_return", "mean_return"]
-        if len(cached) != 1 or not np.allclose(cached[columns].to_numpy(float)[0],
-                                               [live[c] for c in columns], rtol=1e-8, atol=0):
-            raise RuntimeError(f"{csv.name} is out of date for gamma={gamma}, lam={lam} (seed {seed}): "
-                               "rerun python benchmarks/gae_sweep.py")
+        cell = stored[(stored["gamma"] == gamma) & (stored["lam"] == lam)]
+        match = check_rerun(csv, f"gamma={gamma}, lam={lam} (seed {seed})", pd.DataFrame([live]), cell, seed,
+                            ["mean_return", "final_return"], rerun="python benchmarks/gae_sweep.py")
         rows.append({"gamma": gamma, "lam": lam, "final return (live)": live["final_return"],
-                     "final return (stored)": cached["final_return"].item()})
+                     "final return (stored)": cell.loc[cell["seed"] == seed, "final_return"].item(),
+                     "match": match})
     return pd.DataFrame(rows)
 
 
@@ -87,6 +90,7 @@ def main():
     table = pd.DataFrame(rows).sort_values(["gamma", "lam", "seed"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out, index=False, float_format="%.10g")
+    record_numerics(args.out)
     print(table.pivot_table(index="gamma", columns="lam", values="final_return").round(0))
     print(f"wrote {len(table)} rows to {args.out} in {time.perf_counter() - start:.0f} s")
 

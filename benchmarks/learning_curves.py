@@ -10,6 +10,8 @@ import argparse
 import numpy as np
 import pandas as pd
 
+from pgcourse.reproduce import check_rerun, record_numerics
+
 COLUMNS = ["method", "seed", "step", "mean_return", "wall_time"]
 
 
@@ -34,27 +36,27 @@ def run(methods, out, description, default_steps):
             last = frames[-1]["mean_return"].iloc[-5:].mean()
             print(f"{method:{width}s} seed {seed}: final mean return {last:6.1f}", flush=True)
     pd.concat(frames).to_csv(out, index=False, float_format="%.10g")
+    record_numerics(out)
     print(f"wrote {out}")
 
 
 def check(methods, csv, steps, seed=0):
-    """Re-run ``seed`` of every method and compare with the stored ``csv``; raise if they differ.
+    """Re-run ``seed`` of every method and compare with the stored ``csv``; raise if it is out of date.
 
     Returns a table with, per method, the number of iterations and the final mean return, live
-    and stored. Wall times are not compared (they depend on the machine and its load).
+    and stored, and how they matched (``pgcourse.reproduce.check_rerun``: exactly on the machine
+    that wrote the file, within the stored seeds' spread on one that rounds differently). Wall
+    times are not compared (they depend on the machine and its load).
     """
     stored = pd.read_csv(csv)
     rows = []
     for method, (module, settings) in methods.items():
         fresh = curve(method, module, settings, seed, steps)
-        cached = stored[(stored["method"] == method) & (stored["seed"] == seed)]
-        same = len(cached) == len(fresh) and np.allclose(
-            cached[["step", "mean_return"]].to_numpy(float), fresh[["step", "mean_return"]].to_numpy(float),
-            rtol=1e-9, atol=0)
-        if not same:
-            raise RuntimeError(f"{csv.name} is out of date for {method!r} (seed {seed}): "
-                               f"rerun python benchmarks/{csv.stem}.py")
+        runs = stored[stored["method"] == method]
+        cached = runs[runs["seed"] == seed]
+        match = check_rerun(csv, f"{method!r} (seed {seed})", fresh, runs, seed, ["step", "mean_return"],
+                            rerun=f"python benchmarks/{csv.stem}.py", rtol=1e-9)
         rows.append({"method": method, "iterations": len(fresh),
                      "final mean return (live)": fresh["mean_return"].iloc[-1],
-                     "final mean return (stored)": cached["mean_return"].iloc[-1]})
+                     "final mean return (stored)": cached["mean_return"].iloc[-1], "match": match})
     return pd.DataFrame(rows).set_index("method")

@@ -30,6 +30,7 @@ import pandas as pd
 import torch
 
 from pgcourse.algos import td3
+from pgcourse.reproduce import check_prefix, record_numerics
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "overestimation.csv"
 ENV = "Pendulum-v1"
@@ -95,15 +96,12 @@ def run(method, seed, total_steps=TOTAL_STEPS):
     return history.reindex(columns=COLUMNS).assign(method=method, seed=seed)[["method", "seed", *COLUMNS]]
 
 
-def check(cached, method, seed=0, total_steps=3_000):
-    """Re-run the first ``total_steps`` of ``method``/``seed``; raise if ``cached`` disagrees."""
-    fresh = run(method, seed, total_steps).reset_index(drop=True)
-    rows = cached[(cached.method == method) & (cached.seed == seed)].head(len(fresh)).reset_index(drop=True)
-    same = len(rows) == len(fresh) and np.allclose(rows[COLUMNS].to_numpy(float), fresh[COLUMNS].to_numpy(float),
-                                                   rtol=1e-3, atol=1e-3, equal_nan=True)
-    if not same:
-        raise RuntimeError(f"{OUT.name} is out of date for {method}: rerun python benchmarks/overestimation.py")
-    return fresh
+def check(cached, method, seed=0, total_steps=3_000, csv=OUT):
+    """Re-run the first ``total_steps`` of ``method``/``seed``; raise if ``cached`` (read from ``csv``)
+    disagrees. Returns how it matched (``pgcourse.reproduce.check_prefix``)."""
+    columns = [c for c in COLUMNS if c != "q_estimate"] + ["q_estimate"]  # last: the value whose spread counts
+    return check_prefix(csv, f"{method} (seed {seed})", run(method, seed, total_steps),
+                        cached[cached.method == method], seed, columns, rerun="python benchmarks/overestimation.py", rtol=1e-3, atol=1e-3)
 
 
 def main():
@@ -117,6 +115,7 @@ def main():
             frames.append(run(method, seed))
             print(method, seed, frames[-1].tail(1).to_dict("records"), flush=True)
             pd.concat(frames).to_csv(args.out, index=False)
+    record_numerics(args.out)
 
 
 if __name__ == "__main__":

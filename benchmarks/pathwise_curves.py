@@ -21,6 +21,7 @@ import pandas as pd
 
 import pgcourse  # noqa: F401
 from pgcourse.algos import a2c, ddpg, svg0, svg1, svginf
+from pgcourse.reproduce import record_numerics
 
 OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
 EVAL_EPISODES = 10
@@ -79,6 +80,7 @@ def main():
         replaced = pd.Series(list(zip(old.env, old.method))).isin(runs).to_numpy()
         table = pd.concat([old[~replaced], table])
     table.to_csv(args.out, index=False, float_format="%.6g")
+    record_numerics(args.out)
     print(f"wrote {args.out}")
 
 

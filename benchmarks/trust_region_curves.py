@@ -3,7 +3,8 @@ on Pendulum-v1.  Writes ``book/data/trust_regions.csv`` (one row per training it
 
 Every run is deterministic given its seed, and a run with a smaller step budget is a prefix of
 the full run, so the chapter checks the file by re-running the first iterations of one seed of
-every method (``check``) and fails if they differ.
+every method (``check``) and fails if they differ (on a machine that rounds differently, if seed
+0 leaves the stored seeds' spread: see ``pgcourse.reproduce``).
 
     python benchmarks/trust_region_curves.py [--seeds 5]
 """
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from pgcourse.algos import ppo, trpo, vpg
+from pgcourse.reproduce import check_prefix, record_numerics
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "trust_regions.csv"
 LEARNING_RATES = (0.003, 0.01, 0.03, 0.1)
@@ -46,15 +48,12 @@ def run(method, seed, total_steps=None):
     return history.reindex(columns=COLUMNS).assign(method=method, seed=seed)[["method", "seed", *COLUMNS]]
 
 
-def check(cached, method, seed=0, total_steps=5_000):
-    """Re-run the first ``total_steps`` of ``method``/``seed``; raise if ``cached`` disagrees."""
-    fresh = run(method, seed, total_steps).reset_index(drop=True)
-    rows = cached[(cached.method == method) & (cached.seed == seed)].head(len(fresh)).reset_index(drop=True)
-    same = len(rows) == len(fresh) and np.allclose(rows[COLUMNS].to_numpy(float), fresh[COLUMNS].to_numpy(float),
-                                                   rtol=1e-3, atol=1e-6, equal_nan=True)
-    if not same:
-        raise RuntimeError(f"{OUT.name} is out of date for {method}: rerun python benchmarks/trust_region_curves.py")
-    return fresh
+def check(cached, method, seed=0, total_steps=5_000, csv=OUT):
+    """Re-run the first ``total_steps`` of ``method``/``seed``; raise if ``cached`` (read from ``csv``)
+    disagrees. Returns how it matched (``pgcourse.reproduce.check_prefix``)."""
+    columns = [c for c in COLUMNS if c != "mean_return"] + ["mean_return"]  # last: the value whose spread counts
+    return check_prefix(csv, f"{method} (seed {seed})", run(method, seed, total_steps),
+                        cached[cached.method == method], seed, columns, rerun="python benchmarks/trust_region_curves.py", rtol=1e-3, atol=1e-6)
 
 
 def main():
@@ -68,6 +67,7 @@ def main():
             print(f"{method} seed {seed}: {len(frames[-1])} iterations", flush=True)
     OUT.parent.mkdir(exist_ok=True)
     pd.concat(frames).to_csv(OUT, index=False, float_format="%.6g")
+    record_numerics(OUT)
     print(f"wrote {OUT}")
 
 

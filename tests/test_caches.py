@@ -11,6 +11,8 @@ import sys
 import pandas as pd
 import pytest
 
+from pgcourse.reproduce import record_numerics
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import dps_curves  # noqa: E402
@@ -53,6 +55,7 @@ def test_a_changed_learning_curve_is_caught(tmp_path):
     stored.loc[first, "mean_return"] += 1.0
     tampered = tmp_path / "reinforce_estimators.csv"
     stored.to_csv(tampered, index=False)
+    record_numerics(tampered)  # written here: only an exact match will do
     methods = {stored.loc[first, "method"]: reinforce_estimators.METHODS[stored.loc[first, "method"]]}
     with pytest.raises(RuntimeError, match="out of date"):
         learning_curves.check(methods, tampered, reinforce_estimators.STEPS, seed=0)
@@ -64,5 +67,6 @@ def test_a_changed_sweep_cell_is_caught(tmp_path):
     stored.loc[cell, "final_return"] *= 1.001
     tampered = tmp_path / "gae_sweep.csv"
     stored.to_csv(tampered, index=False)
+    record_numerics(tampered)  # written here: only an exact match will do
     with pytest.raises(RuntimeError, match="out of date"):
         gae_sweep.check([(0.99, 0.0)], seed=0, csv=tampered)

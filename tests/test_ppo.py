@@ -139,19 +139,24 @@ def test_trpo_learns_cartpole(seed):
 
 
 @pytest.mark.parametrize("method", ["TRPO", "PPO KL penalty"])
-def test_chapter_8_cache_is_what_its_script_gives(method):
+def test_chapter_8_cache_is_what_its_script_gives(method, tmp_path):
     import sys
     from pathlib import Path
 
     import pandas as pd
+
+    from pgcourse.reproduce import record_numerics
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import trust_region_curves
 
     cached = pd.read_csv(trust_region_curves.OUT)
     trust_region_curves.check(cached, method, seed=1, total_steps=3_000)
+    tampered = tmp_path / "trust_regions.csv"
+    record_numerics(tampered)  # as if written here: only an exact match will do
     with pytest.raises(RuntimeError, match="out of date"):
-        trust_region_curves.check(cached.assign(kl=cached.kl * 1.01), method, seed=1, total_steps=3_000)
+        trust_region_curves.check(cached.assign(kl=cached.kl * 1.01), method, seed=1, total_steps=3_000,
+                                  csv=tampered)
 
 
 def test_clip_active_fraction_counts_the_samples_whose_gradient_is_zero():
