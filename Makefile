@@ -44,7 +44,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/grading.py
 	$(BIN)/python benchmarks/vs_sb3.py cartpole
 	$(BIN)/python benchmarks/vs_sb3.py pendulum
-	$(BIN)/python benchmarks/vs_sb3_ddpg.py
+	$(BIN)/python benchmarks/vs_sb3_offpolicy.py
 	$(BIN)/python benchmarks/grading_under_load.py
 	$(BIN)/python benchmarks/mutation.py
 

@@ -1,6 +1,8 @@
-"""Time to a mean evaluation return of -200 on Pendulum-v1: pgcourse DDPG against Stable-Baselines3.
+"""Time to a mean evaluation return of -200 on Pendulum-v1: pgcourse's DDPG, TD3 and SAC against
+Stable-Baselines3's.
 
-    python benchmarks/vs_sb3_ddpg.py [--seeds 0 1 2] [--algos pgcourse-ddpg sb3-td3 sb3-ddpg]
+    python benchmarks/vs_sb3_offpolicy.py [--seeds 0 1 2] [--algos pgcourse-ddpg sb3-td3 sb3-ddpg]
+    python benchmarks/vs_sb3_offpolicy.py --seeds 20 21 22 23 24 --algos pgcourse-td3 sb3-td3 pgcourse-sac sb3-sac
 
 Every run is evaluated the same way, every 1,000 environment steps: the mean return of 20
 fresh episodes of the deterministic policy each time (:class:`pgcourse.history.PolicyEvaluation`);
@@ -8,10 +10,13 @@ a run is "solved" at the first evaluation >= -200 and stops there, or gives up a
 Time is training time only (evaluations excluded), with one torch thread.  Seeds are interleaved
 (seed 0 of every algorithm, then seed 1, ...), so a change in the machine's load affects all
 algorithms alike.  Prints one line per run, then per algorithm the number solved, the medians
-of steps and seconds, and the ratio of pgcourse's median time to each SB3 median.
+of steps and seconds, and the ratio of each pgcourse algorithm's median time to the median of
+its SB3 counterpart (of every SB3 run for DDPG, whose nearest peer is either).  pgcourse runs
+with each algorithm's defaults.
 
-SB3 uses the rl-baselines3-zoo hyperparameters for Pendulum-v1 (the same for TD3 and DDPG),
-written out here so that nothing is downloaded.  Needs ``pip install stable-baselines3``.
+SB3 uses the rl-baselines3-zoo hyperparameters for Pendulum-v1 (the same for TD3 and DDPG; SAC's
+are the zoo's learning rate of 1e-3 on SB3's defaults), written out here so that nothing is
+downloaded.  Needs ``pip install stable-baselines3`` (the ``bench`` extra).
 """
 
 import argparse
@@ -22,7 +27,7 @@ import numpy as np
 import torch
 
 import pgcourse  # noqa: F401
-from pgcourse.algos import ddpg
+from pgcourse import algos
 from pgcourse.history import PolicyEvaluation
 
 ENV = "Pendulum-v1"
@@ -42,12 +47,15 @@ ZOO_PENDULUM = dict(
     policy_kwargs=dict(net_arch=[400, 300]),
 )
 ZOO_NOISE_STD = 0.1  # noise_type: normal
+# rl-baselines3-zoo, hyperparams/sac.yml, Pendulum-v1: learning_rate 1e-3, the rest SB3's defaults
+ZOO_SAC_PENDULUM = dict(learning_rate=1e-3)
 
 
-def run_pgcourse(seed):
-    config = ddpg.Config(total_steps=MAX_STEPS, eval_every_steps=EVAL_EVERY,
-                         eval_episodes=EVAL_EPISODES, stop_return=GOAL, progress=False)
-    _, history = ddpg.train(ENV, config, seed=seed)
+def run_pgcourse(algo_name, seed):
+    module = algos.get(algo_name)
+    config = module.Config(total_steps=MAX_STEPS, eval_every_steps=EVAL_EVERY,
+                           eval_episodes=EVAL_EPISODES, stop_return=GOAL, progress=False)
+    _, history = module.train(ENV, config, seed=seed)
     solved = history[history["eval_return"] >= GOAL]
     if len(solved) == 0:
         return None, None, history["eval_return"].max()
@@ -59,11 +67,14 @@ def run_sb3(algo_name, seed):
     import stable_baselines3 as sb3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    algo = {"td3": sb3.TD3, "ddpg": sb3.DDPG}[algo_name]
     env = gym.make(ENV)
-    n_actions = env.action_space.shape[0]
-    noise = NormalActionNoise(np.zeros(n_actions), ZOO_NOISE_STD * np.ones(n_actions))
-    model = algo("MlpPolicy", env, action_noise=noise, seed=seed, device="cpu", verbose=0, **ZOO_PENDULUM)
+    if algo_name == "sac":  # explores by sampling its own policy
+        model = sb3.SAC("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **ZOO_SAC_PENDULUM)
+    else:
+        algo = {"td3": sb3.TD3, "ddpg": sb3.DDPG}[algo_name]
+        n_actions = env.action_space.shape[0]
+        noise = NormalActionNoise(np.zeros(n_actions), ZOO_NOISE_STD * np.ones(n_actions))
+        model = algo("MlpPolicy", env, action_noise=noise, seed=seed, device="cpu", verbose=0, **ZOO_PENDULUM)
     evaluator = PolicyEvaluation(ENV, EVAL_EPISODES, seed)  # the same episodes as pgcourse's run
 
     def policy(obs):  # the deterministic actor, as pgcourse's evaluate expects
@@ -87,16 +98,16 @@ def run_sb3(algo_name, seed):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
-    p.add_argument("--algos", nargs="+", default=["pgcourse-ddpg", "sb3-td3", "sb3-ddpg"])
+    choices = [f"{lib}-{name}" for lib in ("pgcourse", "sb3") for name in ("ddpg", "td3", "sac")]
+    p.add_argument("--algos", nargs="+", choices=choices, default=["pgcourse-ddpg", "sb3-td3", "sb3-ddpg"])
     args = p.parse_args()
     torch.set_num_threads(1)
     results = {a: [] for a in args.algos}
     for seed in args.seeds:
         for algo in args.algos:
-            if algo == "pgcourse-ddpg":
-                steps, seconds, score = run_pgcourse(seed)
-            else:
-                steps, seconds, score = run_sb3(algo.removeprefix("sb3-"), seed)
+            library, name = algo.split("-", 1)
+            run = run_pgcourse if library == "pgcourse" else run_sb3
+            steps, seconds, score = run(name, seed)
             results[algo].append((steps, seconds))
             where = f"solved at {steps} steps, {seconds:.1f} s" if steps else "not solved"
             print(f"{algo:14s} seed {seed}: {where} (eval {score:.1f})", flush=True)
@@ -111,10 +122,11 @@ def main():
         solved = sum(s is not None for s, _ in runs)
         print(f"{algo:14s} solved {solved}/{len(runs)}, median {np.median(steps):.0f} steps, "
               f"{np.median(seconds):.1f} s")
-    if "pgcourse-ddpg" in medians:
-        for algo, median in medians.items():
-            if algo != "pgcourse-ddpg":
-                print(f"ratio pgcourse-ddpg / {algo}: {medians['pgcourse-ddpg'] / median:.3f}")
+    for ours in [a for a in medians if a.startswith("pgcourse-")]:
+        name = ours.removeprefix("pgcourse-")
+        peers = [a for a in medians if a.startswith("sb3-") and (a == f"sb3-{name}" or name == "ddpg")]
+        for peer in peers:
+            print(f"ratio {ours} / {peer}: {medians[ours] / medians[peer]:.3f}")
 
 
 if __name__ == "__main__":

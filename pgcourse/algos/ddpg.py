@@ -31,7 +31,7 @@ its actions span the action box.
 
 The defaults are tuned for Pendulum-v1 to learn in few environment steps and few seconds: small
 networks (64-64), a short random warm-up (1,000 steps) and the same step size, 1e-3, for the
-actor and the critic (Lillicrap et al. use 1e-4 and 1e-3); see ``benchmarks/vs_sb3_ddpg.py`` for
+actor and the critic (Lillicrap et al. use 1e-4 and 1e-3); see ``benchmarks/vs_sb3_offpolicy.py`` for
 the comparison with Stable-Baselines3.  Departures from Algorithm 1: Gaussian exploration noise in
 place of an Ornstein-Uhlenbeck process, a uniform random warm-up, no batch normalisation and no
 weight decay of the critic.
