@@ -47,6 +47,7 @@ import urllib.error
 import urllib.parse
 import urllib.request
 
+import jupytext
 import nbformat
 import pytest
 import yaml
@@ -694,8 +695,13 @@ def test_pdf_has_every_chapter_typeset_math_and_internal_links(book, pdf):
     missing = [chapter for chapter, title in titles.items() if title not in text]
     assert not missing, f"chapters whose title is not in the PDF: {missing}"
 
-    raw = [marker for marker in ("\\frac", "\\begin{", "\\mathbb", "$$", "\\theta") if marker in
-           " ".join(page.extract_text() or "" for page in reader.pages)]
+    # TeX that the PDF shows more often than the chapters' code does (a plot label such as
+    # r"$p_\theta$" is code, printed as it is) is math that was not typeset
+    raw_text = " ".join(page.extract_text() or "" for page in reader.pages)
+    in_code = " ".join(cell.source for chapter in chapter_files() for cell in
+                       jupytext.read(ROOT / f"{chapter}.md").cells if cell.cell_type == "code")
+    raw = [marker for marker in ("\\frac", "\\begin{", "\\mathbb", "$$", "\\theta")
+           if raw_text.count(marker) > in_code.count(marker)]
     assert not raw, f"TeX source left in the PDF (math not typeset): {raw}"
 
     outline = normalise(" ".join(item.title for item in _flatten(reader.outline)))
