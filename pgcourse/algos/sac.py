@@ -83,7 +83,8 @@ def squashed_log_prob(u, mean, log_std, action_scale=1.0):
 
     the change of variables a = c tanh(u), whose Jacobian is diagonal with entries c (1 - tanh^2 u_j).
     """
-    gaussian = torch.distributions.Normal(mean, log_std.exp()).log_prob(u).sum(-1)
+    # log N(u; mean, std^2), written out: a Normal object per call costs more than the arithmetic
+    gaussian = (-0.5 * ((u - mean) / log_std.exp()).pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
     log_scale = torch.log(torch.as_tensor(action_scale, dtype=u.dtype))
     return gaussian - (log_scale + log1m_tanh_squared(u)).sum(-1)
 
