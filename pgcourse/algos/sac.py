@@ -166,9 +166,10 @@ def train(env_id, config=Config(), seed=0):
         target_critic = copy.deepcopy(critic)
         log_temperature = torch.tensor(math.log(config.initial_temperature), requires_grad=True)
         target_entropy = -run.act_dim if config.target_entropy is None else config.target_entropy
-        actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)
-        critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
-        temperature_opt = torch.optim.Adam([log_temperature], lr=config.temperature_lr)
+        # fused: Adam's rule in one kernel for all the parameters, faster per step on a CPU
+        actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr, fused=True)
+        critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, fused=True)
+        temperature_opt = torch.optim.Adam([log_temperature], lr=config.temperature_lr, fused=True)
 
         def update(batch):
             nu = log_temperature.exp().item()

@@ -147,8 +147,9 @@ def train(env_id, config=Config(), seed=0):
         actor = run.make_actor(config.hidden)
         critic = TwinQ(run.obs_dim, run.act_dim, config.hidden) if config.twin_critics else run.make_q(config.hidden)
         target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
-        actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)
-        critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
+        # fused: Adam's rule in one kernel for all the parameters, faster per step on a CPU
+        actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr, fused=True)
+        critic_opt = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, fused=True)
         low, high = (torch.as_tensor(b, dtype=torch.float32) for b in (run.action_low, run.action_high))
         updates, last_actor_loss = itertools.count(1), [np.nan]
 
