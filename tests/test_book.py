@@ -704,8 +704,11 @@ def test_pdf_has_every_chapter_typeset_math_and_internal_links(book, pdf):
            if raw_text.count(marker) > in_code.count(marker)]
     assert not raw, f"TeX source left in the PDF (math not typeset): {raw}"
 
-    outline = normalise(" ".join(item.title for item in _flatten(reader.outline)))
-    assert all(title in outline for title in titles.values()), "the PDF's outline lacks some chapters"
+    # Chromium's outline joins a heading that wrapped across lines without a space
+    # ("reinforcementlearning"), so titles and outline are compared with the spaces taken out
+    outline = normalise(" ".join(item.title for item in _flatten(reader.outline))).replace(" ", "")
+    lacking = [title for title in titles.values() if title.replace(" ", "") not in outline]
+    assert not lacking, f"the PDF's outline lacks these chapters: {lacking}"
     internal = sum(_is_internal_link(link) for page in reader.pages for link in (page.get("/Annots") or []))
     assert internal >= len(chapter_files()), f"only {internal} links within the PDF (the table of contents alone has more)"
 
