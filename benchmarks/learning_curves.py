@@ -7,7 +7,6 @@ plot a CSV call it, and so does ``tests/test_caches.py``.
 
 import argparse
 
-import numpy as np
 import pandas as pd
 
 from pgcourse.reproduce import check_rerun, record_numerics

@@ -13,7 +13,6 @@ import argparse
 import dataclasses
 import pathlib
 
-import numpy as np
 import pandas as pd
 
 from pgcourse.algos import ppo, trpo, vpg
