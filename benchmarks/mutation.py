@@ -348,6 +348,33 @@ MUTANTS = {
         ("rollout_return", "        total = total + reward\n", "        total = total + reward\n        state = state.detach()\n",
          "no gradient through the state"),
     ],
+    "10-td3-sac": [
+        ("td3_targets", "torch.min(target_critic_1(next_obs, next_actions), target_critic_2(next_obs, next_actions))",
+         "(target_critic_1(next_obs, next_actions) + target_critic_2(next_obs, next_actions)) / 2",
+         "mean of the two critics"),
+        ("td3_targets", "target_critic_2(next_obs, next_actions))", "target_critic_1(next_obs, next_actions))",
+         "one critic twice"),
+        ("td3_targets", "next_actions = (target_actor(next_obs) + noise)", "next_actions = (actor(next_obs) + noise)",
+         "online actor"),
+        ("td3_targets", "noise = (noise_scale * z).clamp(-noise_clip, noise_clip)", "noise = noise_scale * z",
+         "noise not clipped"),
+        ("td3_targets", "(target_actor(next_obs) + noise).clamp(-action_high, action_high)",
+         "target_actor(next_obs) + noise", "action not clipped to the bounds"),
+        ("td3_targets", "noise = (noise_scale * z).clamp(-noise_clip, noise_clip)", "noise = 0 * z", "no smoothing"),
+        ("td3_targets", "gamma * (1.0 - terminated) * next_q", "gamma * next_q", "termination ignored"),
+        ("td3_targets", "    with torch.no_grad():\n        noise", "    with torch.enable_grad():\n        noise",
+         "targets carry a gradient"),
+        ("squashed_log_prob", "(gaussian - np.log(action_scale) - log1m_tanh2)", "(gaussian - np.log(action_scale))",
+         "no tanh correction"),
+        ("squashed_log_prob", "(gaussian - np.log(action_scale) - log1m_tanh2)", "(gaussian - log1m_tanh2)",
+         "no log c"),
+        ("squashed_log_prob", "(gaussian - np.log(action_scale) - log1m_tanh2)", "(gaussian - np.log(action_scale) + log1m_tanh2)",
+         "Jacobian with the wrong sign"),
+        ("squashed_log_prob", "log1m_tanh2 = 2.0 * (np.log(2.0) - u - torch.nn.functional.softplus(-2.0 * u))",
+         "log1m_tanh2 = torch.log(1 - torch.tanh(u) ** 2)", "naive log(1 - tanh^2)"),
+        ("squashed_log_prob", "- log1m_tanh2).sum(-1)", "- log1m_tanh2).mean(-1)", "mean over the action's components"),
+        ("squashed_log_prob", "Normal(mean, log_std.exp())", "Normal(mean, log_std)", "log sigma used as sigma"),
+    ],
 }
 
 
@@ -382,6 +409,14 @@ ALTERNATIVES = {
     ],
     "09-pathwise": [
         ("actor_update", "    critic.requires_grad_(False)\n    try:", "    try:", "critic not frozen"),
+    ],
+    "10-td3-sac": [
+        ("squashed_log_prob", "log1m_tanh2 = 2.0 * (np.log(2.0) - u - torch.nn.functional.softplus(-2.0 * u))",
+         "log1m_tanh2 = -2.0 * (u.abs() - np.log(2.0) + torch.nn.functional.softplus(-2.0 * u.abs()))",
+         "log(1 - tanh^2) through |u|"),
+        ("td3_targets", "torch.min(target_critic_1(next_obs, next_actions), target_critic_2(next_obs, next_actions))",
+         "torch.stack([target_critic_1(next_obs, next_actions), target_critic_2(next_obs, next_actions)]).min(0).values",
+         "minimum of a stack"),
     ],
 }
 

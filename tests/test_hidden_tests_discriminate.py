@@ -76,6 +76,26 @@ def test_a_mistake_that_once_scored_full_marks_fails_the_test_of_its_part(name, 
     assert "###" not in line and "_ours" not in line and "_reference" not in line, line
 
 
+# (assignment, mistake, the test of the part it breaks): the mistakes students make most often in
+# TD3's target and SAC's log-probability, each caught in the cell that grades its function
+USUAL_MISTAKES = [
+    ("10-td3-sac", "mean of the two critics", "test_td3_targets"),
+    ("10-td3-sac", "one critic twice", "test_td3_targets"),
+    ("10-td3-sac", "online actor", "test_td3_targets"),
+    ("10-td3-sac", "noise not clipped", "test_td3_targets"),
+    ("10-td3-sac", "no tanh correction", "test_squashed_log_prob"),
+    ("10-td3-sac", "naive log(1 - tanh^2)", "test_squashed_log_prob"),
+    ("10-td3-sac", "mean over the action's components", "test_squashed_log_prob"),
+]
+
+
+@pytest.mark.parametrize("name, what, cell", USUAL_MISTAKES)
+def test_a_usual_mistake_fails_the_test_of_its_part_in_words(name, what, cell):
+    verdict, failed, line = _run(name, _find(mutation.MUTANTS, name, what))
+    assert (verdict, failed) == ("killed", cell), f"{name}: {what!r} gives {verdict} {failed}: {line}"
+    assert "###" not in line and "_ours" not in line and "_ref" not in line, line
+
+
 def test_the_surrogate_loss_without_detach_fails_a_visible_test():
     verdict, cell, line = _run("03-reinforce", _find(mutation.MUTANTS, "03-reinforce", "psi not detached"))
     assert (verdict, cell) == ("killed", "test_surrogate_loss"), line
