@@ -23,13 +23,13 @@ MARKER = re.compile(r"^\s*### (BEGIN|END) SOLUTION\s*$")
 WRONG = {
     "00-intro": {
         "returns": '''def discounted_return(rewards, gamma):
-    """G_0 = sum_t gamma^t r_t for the rewards (T,) of one episode."""
+    """G^gamma_0 = sum_t gamma^t r_t for the rewards (T,) of one episode."""
     rewards = np.asarray(rewards, dtype=np.float64)
     return float(np.sum(gamma ** np.arange(len(rewards)) * rewards))
 
 
 def reward_to_go(rewards, gamma):
-    """(G_0, ..., G_{T-1}) with G_t = r_t + gamma * G_{t+1}, G_T = 0, for one episode."""
+    """(G^gamma_0, ..., G^gamma_{T-1}) with G^gamma_t = r_t + gamma * G^gamma_{t+1}, G^gamma_T = 0, for one episode."""
     rewards = np.asarray(rewards, dtype=np.float64)
     return np.cumsum(rewards[::-1])[::-1]  # forgot gamma
 ''',
