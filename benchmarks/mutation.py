@@ -345,7 +345,7 @@ MUTANTS = {
          "    pgcourse.policies.polyak_update(target, source, xi)", "Polyak update delegated to the reference"),
         ("rollout_return", "total = total + reward", "total = reward", "last reward only"),
         ("rollout_return", "sigma * z[t]", "sigma * z[0]", "first noise every step"),
-        ("rollout_return", "model_step(state, action, w[t])", "model_step(state, action, 0 * w[t])", "dynamics noise dropped"),
+        ("rollout_return", "model_step(state, action, zeta[t])", "model_step(state, action, 0 * zeta[t])", "dynamics noise dropped"),
         ("rollout_return", "        total = total + reward\n", "        total = total + reward\n        state = state.detach()\n",
          "no gradient through the state"),
     ],

@@ -28,9 +28,9 @@ def test_torch_model_reproduces_the_env_with_the_inferred_noise():
     for _ in range(pm.HORIZON):
         action = rng.uniform(-1.5, 1.5, size=1).astype(np.float32)  # beyond the bounds too: clipping
         next_obs, reward, terminated, truncated, info = env.step(action)
-        w = pm.infer_noise(obs, action, next_obs)
-        assert np.allclose(w.numpy(), info["noise"], atol=1e-5)
-        s1, r = pm.model_step(torch.tensor(obs, dtype=torch.float64), torch.tensor(action, dtype=torch.float64), w)
+        zeta = pm.infer_noise(obs, action, next_obs)
+        assert np.allclose(zeta.numpy(), info["noise"], atol=1e-5)
+        s1, r = pm.model_step(torch.tensor(obs, dtype=torch.float64), torch.tensor(action, dtype=torch.float64), zeta)
         assert np.allclose(s1.numpy(), next_obs, atol=1e-6)
         assert np.isclose(r.item(), reward, rtol=1e-5, atol=1e-5)
         assert not terminated

@@ -45,7 +45,7 @@ def model_step(state, action, noise=None):
     """The environment as a torch function: ``(next_state, reward)`` for batches of states (..., 2)
     and actions (..., 1); ``noise`` (..., 2) is zeta_t (None: zero).  Differentiable in all three.
 
-    >>> s1, r = model_step(s, policy(s), w)     # one step of a rollout that autograd can follow
+    >>> s1, r = model_step(s, policy(s), zeta)  # one step of a rollout that autograd can follow
     """
     force = MAX_FORCE * action.clamp(-1.0, 1.0)[..., 0]
     x, v = state[..., 0], state[..., 1]
