@@ -18,6 +18,6 @@ parts:
       - file: book/07-reward-shaping
       - file: book/08-trust-regions
       - file: book/09-pathwise
-      - file: book/10-open-problems
+      - file: book/11-open-problems
   - chapters:
       - file: book/bibliography

@@ -93,7 +93,7 @@ def chapter_files():
 
 # The closing chapter surveys open problems: a table and pointers, with no plot and no
 # assignment of its own (what it asks for is practised in the chapters before it).
-WITHOUT_EXERCISE = {"book/10-open-problems"}
+WITHOUT_EXERCISE = {"book/11-open-problems"}
 
 
 def taught_chapters():
