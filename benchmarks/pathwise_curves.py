@@ -1,9 +1,11 @@
-"""Learning curves of Chapter 9: pathwise learners on Pendulum-v1 and on the point mass.
+"""Learning curves of Chapters 9 and 10: pathwise learners on Pendulum-v1 and on the point mass.
 
     python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000] [--seed-list 0 1] [--out FILE]
                                          [--methods Pendulum-v1:ddpg pgcourse/PointMass-v0:svginf ...]
 
-Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults.  pgcourse/PointMass-v0: SVG(inf),
+Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults (Chapter 9), and TD3 and SAC, whose
+curves Chapter 10 reads from their own file (``--methods Pendulum-v1:td3 Pendulum-v1:sac --out
+benchmarks/td3_sac_curves.csv``).  pgcourse/PointMass-v0: SVG(inf),
 DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
 Every run is evaluated every 1,000 environment steps (A2C: 1,024) on 10 fresh episodes of its
 deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of seed s uses
@@ -11,7 +13,7 @@ deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of see
 writes ``benchmarks/pathwise_curves.csv`` with one row per evaluation: env, method, seed, step,
 eval_return, wall_time.  Chapter 9 plots it and reruns a prefix of seed 0 of each method.
 With ``--methods ENV:METHOD ...`` only those runs are made, and their rows replace the same
-(env, method) rows of the file, the others are kept.
+(env, method) rows of ``--out`` if it exists, the others are kept.
 """
 
 import argparse
@@ -20,8 +22,8 @@ import pathlib
 import pandas as pd
 
 import pgcourse  # noqa: F401
-from pgcourse.algos import a2c, ddpg, svg0, svg1, svginf
-from pgcourse.reproduce import record_numerics
+from pgcourse.algos import a2c, ddpg, sac, svg0, svg1, svginf, td3
+from pgcourse.reproduce import record_numerics, written_here
 
 OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
 EVAL_EPISODES = 10
@@ -34,6 +36,8 @@ def configs(steps):
         ("Pendulum-v1", "ddpg"): (ddpg.train, ddpg.Config(**common)),
         ("Pendulum-v1", "svg0"): (svg0.train, svg0.Config(**common)),
         ("Pendulum-v1", "svg1"): (svg1.train, svg1.Config(**common)),
+        ("Pendulum-v1", "td3"): (td3.train, td3.Config(**common)),
+        ("Pendulum-v1", "sac"): (sac.train, sac.Config(**common)),
         # 4 episodes of 100 steps per iteration: evaluations at 1,200, 2,000, 3,200, 4,000, ...
         ("pgcourse/PointMass-v0", "svginf"): (svginf.train, svginf.Config(**common)),
         ("pgcourse/PointMass-v0", "ddpg"): (ddpg.train, ddpg.Config(warmup_steps=500, **common)),
@@ -60,7 +64,7 @@ def main():
     p.add_argument("--methods", nargs="+", metavar="ENV:METHOD",
                    help="run only these and replace their rows of --out, keeping the others")
     args = p.parse_args()
-    runs = list(configs(args.steps))
+    runs = [key for key in configs(args.steps) if key[1] not in ("td3", "sac")]  # Chapter 9's file
     if args.methods:
         runs = [tuple(m.rsplit(":", 1)) for m in args.methods]
         unknown = set(runs) - set(configs(args.steps))
@@ -75,12 +79,19 @@ def main():
                   f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
     columns = ["env", "method", "seed", "k", "step", "eval_return", "wall_time"]
     table = pd.concat(frames)[columns]
-    if args.methods:  # keep the rows of every other (env, method)
+    # the fingerprint vouches for every row: kept rows must come from a machine like this one
+    fingerprint_holds = True
+    if args.methods and args.out.exists():  # keep the rows of every other (env, method)
         old = pd.read_csv(args.out)
         replaced = pd.Series(list(zip(old.env, old.method))).isin(runs).to_numpy()
         table = pd.concat([old[~replaced], table])
+        fingerprint_holds = written_here(args.out) or replaced.all()
     table.to_csv(args.out, index=False, float_format="%.6g")
-    record_numerics(args.out)
+    if fingerprint_holds:
+        record_numerics(args.out)
+    else:
+        args.out.with_name(args.out.name + ".numerics").unlink(missing_ok=True)
+        print("rows written elsewhere were kept: no numerics fingerprint for", args.out.name)
     print(f"wrote {args.out}")
 
 
