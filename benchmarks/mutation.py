@@ -107,7 +107,7 @@ MUTANTS = {
          "no max subtraction (overflow)"),
         ("softmax_score", "pi = pi / pi.sum(axis=1, keepdims=True)", "pi = pi / pi.sum(axis=0, keepdims=True)",
          "normalised over the wrong axis"),
-        ("softmax_score", "return taken_phi - expected_phi", "return expected_phi - taken_phi", "sign"),
+        ("softmax_score", "return taken_x - expected_x", "return expected_x - taken_x", "sign"),
         ("softmax_score", "(pi[:, :, None] * features).sum(axis=1)", "features.mean(axis=1)",
          "uniform instead of pi-weighted mean"),
         ("gaussian_score", "/ sigma**2)", "/ sigma)", "sigma instead of sigma^2"),
