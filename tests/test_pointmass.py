@@ -85,7 +85,7 @@ def test_fixed_gain_return_is_the_mean_return_of_a_fixed_gain_in_the_model():
     state = (2 * torch.rand(n, 2, generator=gen, dtype=torch.float64) - 1) * torch.tensor(pm.START_HIGH, dtype=torch.float64)
     total = torch.zeros(n, dtype=torch.float64)
     for _ in range(pm.HORIZON):
-        noise = pm.SIGMA_W * torch.randn(n, 2, generator=gen, dtype=torch.float64)
+        noise = pm.SIGMA_ZETA * torch.randn(n, 2, generator=gen, dtype=torch.float64)
         state, r = pm.model_step(state, -(state @ torch.tensor(gain.T)), noise)
         total += r
     stderr = total.std().item() / np.sqrt(n)

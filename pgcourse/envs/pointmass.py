@@ -3,7 +3,7 @@ r"""A point mass on a line, pushed by a force: a differentiable environment with
 The state is s = (x, v), position and velocity; the action a is a force. With the time step
 ``DT`` = 0.1, the dynamics are linear with Gaussian noise and the reward is quadratic:
 
-    s_{t+1} = f(s_t, a_t) + zeta_t,   f(s, a) = A s + B u,   zeta_t ~ N(0, SIGMA_W^2 I),
+    s_{t+1} = f(s_t, a_t) + zeta_t,   f(s, a) = A s + B u,   zeta_t ~ N(0, SIGMA_ZETA^2 I),
     u = 2 clip(a, -1, 1)   (the force: the action space is the normalised [-1, 1]),
     A = [[1, DT], [0, 1]],   B = [[0], [DT]],
     r(s, a) = -(x^2 + 0.1 v^2 + u^2).
@@ -30,7 +30,7 @@ from gymnasium import spaces
 
 DT = 0.1
 MAX_FORCE = 2.0  # u = MAX_FORCE * a
-SIGMA_W = 0.02
+SIGMA_ZETA = 0.02
 HORIZON = 100
 OBS_BOUND = 1000.0  # a finite box for the observation space (the env checker asks for one)
 Q_DIAG = (1.0, 0.1)  # reward weights of x^2 and v^2
@@ -73,7 +73,7 @@ def lqr(horizon=HORIZON, dynamics=A, force_scale=MAX_FORCE):
     wrong models of Chapter 9; the defaults are the environment.
     Backwards from P_T = 0:  K_t = (R + B^T P_{t+1} B)^{-1} B^T P_{t+1} A,
     P_t = Q + A^T P_{t+1} (A - B K_t), with the cost-to-go E[s^T P_t s] + c_t, c_t = c_{t+1} +
-    SIGMA_W^2 tr(P_{t+1}).  Returns ``(gains, optimal_return)``: gains of shape (horizon, 1, 2)
+    SIGMA_ZETA^2 tr(P_{t+1}).  Returns ``(gains, optimal_return)``: gains of shape (horizon, 1, 2)
     and -E[s_0^T P_0 s_0] - c_0 for the uniform start distribution, E[s_0 s_0^T] = diag(high^2/3).
     """
     Q, R = np.diag(Q_DIAG), np.array([[R_WEIGHT * force_scale**2]])
@@ -81,7 +81,7 @@ def lqr(horizon=HORIZON, dynamics=A, force_scale=MAX_FORCE):
     P, c = np.zeros((2, 2)), 0.0
     gains = []
     for _ in range(horizon):
-        c += SIGMA_W**2 * np.trace(P)
+        c += SIGMA_ZETA**2 * np.trace(P)
         K = np.linalg.solve(R + Bu.T @ P @ Bu, Bu.T @ P @ Am)
         P = Q + Am.T @ P @ (Am - Bu @ K)
         gains.append(K)
@@ -92,7 +92,7 @@ def lqr(horizon=HORIZON, dynamics=A, force_scale=MAX_FORCE):
 def fixed_gain_return(gain, horizon=HORIZON):
     """Exact expected return of the stationary controller a = -gain s on the unclipped dynamics.
 
-    The second moment S_t = E[s_t s_t^T] follows S_{t+1} = (A - 2B K) S_t (A - 2B K)^T + SIGMA_W^2 I
+    The second moment S_t = E[s_t s_t^T] follows S_{t+1} = (A - 2B K) S_t (A - 2B K)^T + SIGMA_ZETA^2 I
     from S_0 = diag(high^2/3), and the expected reward of step t is -tr((Q + 4 K^T K) S_t).  With
     the gain of :func:`lqr` at t = 0 this is the return of :func:`lqr_policy` up to the clip, to
     compare with the time-varying optimum.
@@ -103,7 +103,7 @@ def fixed_gain_return(gain, horizon=HORIZON):
     S, total = np.diag(np.square(START_HIGH) / 3.0), 0.0
     for _ in range(horizon):
         total -= np.trace(cost @ S)
-        S = closed_loop @ S @ closed_loop.T + SIGMA_W**2 * np.eye(2)
+        S = closed_loop @ S @ closed_loop.T + SIGMA_ZETA**2 * np.eye(2)
     return float(total)
 
 
@@ -145,6 +145,6 @@ class PointMassEnv(gym.Env):
         force = MAX_FORCE * float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
         x, v = self.state
         reward = -(Q_DIAG[0] * x**2 + Q_DIAG[1] * v**2 + R_WEIGHT * force**2)
-        noise = self.np_random.normal(0.0, SIGMA_W, size=2)
+        noise = self.np_random.normal(0.0, SIGMA_ZETA, size=2)
         self.state = A @ self.state + B[:, 0] * force + noise
         return self.state.astype(np.float32), float(reward), False, False, {"noise": noise}
