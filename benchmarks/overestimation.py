@@ -2,8 +2,9 @@
 earns, and the same for DDPG with each of TD3's three changes alone and for TD3 itself.
 Writes ``book/data/overestimation.csv`` (one row per 1,000 environment steps of every run).
 
-At every row of a run, ``probe`` takes ``PROBE_STATES`` states from the replay buffer (with its
-own seeded generator and fresh simulators, drawing nothing from the run's generators) and records
+At every row of a run, ``probe`` takes ``PROBE_STATES`` transitions (s, a) from the replay buffer
+(with its own seeded generator and fresh simulators, drawing nothing from the run's generators)
+and records
 
 * ``q_estimate``: the mean of the critic's Q_phi(s, mu_theta(s)) over those states (for TD3, its
   first critic, the one the actor climbs), and
@@ -11,7 +12,12 @@ own seeded generator and fresh simulators, drawing nothing from the run's genera
   mu_theta really earns from each of them, by running it from that state of the simulator
   (Pendulum is deterministic, so one rollout per state is exact) for ``HORIZON`` steps
   (the rest of the infinite sum is gamma^600 < 0.0025 times the value of the state reached: at
-  most 4 in size, since no step costs more than 16.3, and about 0 once the pendulum is held up).
+  most 4 in size, since no step costs more than 16.3, and about 0 once the pendulum is held up);
+* ``q_estimate_stored`` and ``q_true_stored``: the same at the stored action a, which the actor did
+  not choose by looking at the critic (the true value takes a first, then follows mu_theta).
+
+The gap at the stored action is the critic's error where no maximisation happened (how far its
+fit lags behind the returns); the gap at mu_theta(s) minus that one is what the actor's choice adds.
 
 Every run is deterministic given its seed, and a run with a smaller step budget is a prefix of
 the full run, so a reader of the cache can re-run the first rows of one seed of every method and
@@ -45,7 +51,7 @@ METHODS = {
     "DDPG + delayed updates": {**OFF, "policy_delay": 2},
     "TD3": {},
 }
-COLUMNS = ["step", "mean_return", "q_estimate", "q_true"]
+COLUMNS = ["step", "mean_return", "q_estimate", "q_true", "q_estimate_stored", "q_true_stored"]
 
 
 def pendulum_state(obs):
@@ -53,9 +59,10 @@ def pendulum_state(obs):
     return np.array([np.arctan2(obs[1], obs[0]), obs[2]])
 
 
-def true_values(actor, states, gamma, horizon=HORIZON):
+def true_values(actor, states, gamma, first_actions=None, horizon=HORIZON):
     """sum_{t < horizon} gamma^t r_t of the deterministic ``actor`` run from each of ``states``
-    (Pendulum observations), all at once in one simulator per state."""
+    (Pendulum observations), all at once in one simulator per state; with ``first_actions``, the
+    first step takes those actions instead of the actor's."""
     envs = [gym.make(ENV).unwrapped for _ in states]
     obs = np.array(states, dtype=np.float32)
     for env, o in zip(envs, obs):
@@ -63,8 +70,11 @@ def true_values(actor, states, gamma, horizon=HORIZON):
         env.state = pendulum_state(o)
     values = np.zeros(len(envs))
     for t in range(horizon):
-        with torch.no_grad():
-            actions = actor(torch.as_tensor(obs)).numpy()
+        if t == 0 and first_actions is not None:
+            actions = np.asarray(first_actions)
+        else:
+            with torch.no_grad():
+                actions = actor(torch.as_tensor(obs)).numpy()
         steps = [env.step(a) for env, a in zip(envs, actions)]
         obs = np.array([s[0] for s in steps], dtype=np.float32)
         values += gamma ** t * np.array([s[1] for s in steps])
@@ -72,18 +82,23 @@ def true_values(actor, states, gamma, horizon=HORIZON):
 
 
 def make_probe(seed, gamma):
-    """The ``probe(actor, critic, buffer)`` of a run: ``q_estimate`` and ``q_true`` on PROBE_STATES
-    buffer states drawn with a generator of its own (seeded by ``seed``)."""
+    """The ``probe(actor, critic, buffer)`` of a run: the critic's estimate and the true value, at
+    the actor's action and at the stored one, on PROBE_STATES buffer transitions drawn with a
+    generator of its own (seeded by ``seed``)."""
     rng = np.random.default_rng([seed, 2018])
 
     def probe(actor, critic, buffer):
         if len(buffer) == 0:
-            return {"q_estimate": np.nan, "q_true": np.nan}
-        states = buffer.data["obs"][rng.integers(0, len(buffer), size=PROBE_STATES)]
+            return dict.fromkeys(COLUMNS[2:], np.nan)
+        index = rng.integers(0, len(buffer), size=PROBE_STATES)
+        states, stored = buffer.data["obs"][index], buffer.data["actions"][index]
         with torch.no_grad():
             obs = torch.as_tensor(states)
             q = critic(obs, actor(obs)).mean().item()
-        return {"q_estimate": q, "q_true": float(true_values(actor, states, gamma).mean())}
+            q_stored = critic(obs, torch.as_tensor(stored)).mean().item()
+        return {"q_estimate": q, "q_true": float(true_values(actor, states, gamma).mean()),
+                "q_estimate_stored": q_stored,
+                "q_true_stored": float(true_values(actor, states, gamma, first_actions=stored).mean())}
 
     return probe
 
