@@ -116,7 +116,7 @@ def check(cached, method, seed=0, total_steps=3_000, csv=OUT):
     disagrees. Returns how it matched (``pgcourse.reproduce.check_prefix``)."""
     columns = [c for c in COLUMNS if c != "q_estimate"] + ["q_estimate"]  # last: the value whose spread counts
     return check_prefix(csv, f"{method} (seed {seed})", run(method, seed, total_steps),
-                        cached[cached.method == method], seed, columns, rerun="python benchmarks/overestimation.py", rtol=1e-3, atol=1e-3)
+                        cached[cached.method == method], seed, columns, rerun="python benchmarks/overestimation.py", rtol=1e-5, atol=1e-4)
 
 
 def main():

@@ -18,6 +18,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks
 import dps_curves  # noqa: E402
 import gae_sweep  # noqa: E402
 import learning_curves  # noqa: E402
+import overestimation  # noqa: E402
 import reinforce_estimators  # noqa: E402
 import reinforce_vs_vpg  # noqa: E402
 
@@ -70,3 +71,16 @@ def test_a_changed_sweep_cell_is_caught(tmp_path):
     record_numerics(tampered)  # written here: only an exact match will do
     with pytest.raises(RuntimeError, match="out of date"):
         gae_sweep.check([(0.99, 0.0)], seed=0, csv=tampered)
+
+
+def test_a_changed_overestimation_row_is_caught(tmp_path):
+    """Chapter 10's check re-runs the first 2,000 steps of a method; a changed stored value of the
+    critic's estimate at the stored action, in the second row, must fail it."""
+    stored = pd.read_csv(overestimation.OUT)
+    row = stored.index[(stored["method"] == "DDPG") & (stored["seed"] == 0) & (stored["step"] == 2_000)]
+    stored.loc[row, "q_estimate_stored"] += 0.01  # a change of 3e-4 of the value
+    tampered = tmp_path / "overestimation.csv"
+    stored.to_csv(tampered, index=False)
+    record_numerics(tampered)  # written here: only an exact match will do
+    with pytest.raises(RuntimeError, match="out of date"):
+        overestimation.check(stored, "DDPG", seed=0, total_steps=2_000, csv=tampered)
