@@ -18,6 +18,7 @@ parts:
       - file: book/07-reward-shaping
       - file: book/08-trust-regions
       - file: book/09-pathwise
+      - file: book/10-td3-sac
       - file: book/11-open-problems
   - chapters:
       - file: book/bibliography

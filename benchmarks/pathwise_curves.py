@@ -4,8 +4,10 @@
                                          [--methods Pendulum-v1:ddpg pgcourse/PointMass-v0:svginf ...]
 
 Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults (Chapter 9), and TD3 and SAC, whose
-curves Chapter 10 reads from their own file (``--methods Pendulum-v1:td3 Pendulum-v1:sac --out
-benchmarks/td3_sac_curves.csv``).  pgcourse/PointMass-v0: SVG(inf),
+curves Chapter 10 reads from their own file, with DDPG's again on as many seeds::
+
+    python benchmarks/pathwise_curves.py --methods Pendulum-v1:td3 Pendulum-v1:sac Pendulum-v1:ddpg \
+        --steps 10000 --out benchmarks/td3_sac_curves.csv  pgcourse/PointMass-v0: SVG(inf),
 DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
 Every run is evaluated every 1,000 environment steps (A2C: 1,024) on 10 fresh episodes of its
 deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of seed s uses
