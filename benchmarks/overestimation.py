@@ -13,11 +13,12 @@ and records
   (Pendulum is deterministic, so one rollout per state is exact) for ``HORIZON`` steps
   (the rest of the infinite sum is gamma^600 < 0.0025 times the value of the state reached: at
   most 4 in size, since no step costs more than 16.3, and about 0 once the pendulum is held up);
-* ``q_estimate_stored`` and ``q_true_stored``: the same at the stored action a, which the actor did
-  not choose by looking at the critic (the true value takes a first, then follows mu_theta).
+* ``q_estimate_stored`` and ``q_true_stored``: the same at the stored action a, which the behaviour
+  policy drew and the current actor did not pick by climbing the current critic (the true value
+  takes a first, then follows mu_theta).
 
-The gap at the stored action is the critic's error where no maximisation happened (how far its
-fit lags behind the returns); the gap at mu_theta(s) minus that one is what the actor's choice adds.
+The gap at the stored action is the critic's error where the current critic was not maximised
+(how far its fit lags behind the returns); the gap at mu_theta(s) minus that one is what the actor's choice adds.
 
 Every run is deterministic given its seed, and a run with a smaller step budget is a prefix of
 the full run, so a reader of the cache can re-run the first rows of one seed of every method and
