@@ -1,4 +1,4 @@
-"""Learning curves of Chapters 9 and 10: pathwise learners on Pendulum-v1 and on the point mass.
+r"""Learning curves of Chapters 9 and 10: pathwise learners on Pendulum-v1 and on the point mass.
 
     python benchmarks/pathwise_curves.py [--seeds 5] [--steps 20000] [--seed-list 0 1] [--out FILE]
                                          [--methods Pendulum-v1:ddpg pgcourse/PointMass-v0:svginf ...]
@@ -7,9 +7,10 @@ Pendulum-v1: DDPG, SVG(0) and SVG(1) with their defaults (Chapter 9), and TD3 an
 curves Chapter 10 reads from their own file, with DDPG's again on as many seeds::
 
     python benchmarks/pathwise_curves.py --methods Pendulum-v1:td3 Pendulum-v1:sac Pendulum-v1:ddpg \
-        --steps 10000 --out benchmarks/td3_sac_curves.csv  pgcourse/PointMass-v0: SVG(inf),
-DDPG and A2C (the score-function learner of Chapter 5), the last two with a discount of 0.99.
-Every run is evaluated every 1,000 environment steps (A2C: 1,024) on 10 fresh episodes of its
+        --steps 10000 --out benchmarks/td3_sac_curves.csv
+
+pgcourse/PointMass-v0: SVG(inf), DDPG and A2C (the score-function learner of Chapter 5), the
+last two with a discount of 0.99.  Every run is evaluated every 1,000 environment steps (A2C: 1,024) on 10 fresh episodes of its
 deterministic policy (``pgcourse.history.PolicyEvaluation``: evaluation k of seed s uses
 ``evaluation_seed(s, k)``);
 writes ``benchmarks/pathwise_curves.csv`` with one row per evaluation: env, method, seed, step,
@@ -25,10 +26,11 @@ import pandas as pd
 
 import pgcourse  # noqa: F401
 from pgcourse.algos import a2c, ddpg, sac, svg0, svg1, svginf, td3
-from pgcourse.reproduce import record_numerics, written_here
+from pgcourse.reproduce import forget_numerics, record_numerics, written_here
 
 OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
 EVAL_EPISODES = 10
+CHAPTER_10_ONLY = ("td3", "sac")  # run only with --methods, into Chapter 10's file
 
 
 def configs(steps):
@@ -66,7 +68,7 @@ def main():
     p.add_argument("--methods", nargs="+", metavar="ENV:METHOD",
                    help="run only these and replace their rows of --out, keeping the others")
     args = p.parse_args()
-    runs = [key for key in configs(args.steps) if key[1] not in ("td3", "sac")]  # Chapter 9's file
+    runs = [key for key in configs(args.steps) if key[1] not in CHAPTER_10_ONLY]
     if args.methods:
         runs = [tuple(m.rsplit(":", 1)) for m in args.methods]
         unknown = set(runs) - set(configs(args.steps))
@@ -92,7 +94,7 @@ def main():
     if fingerprint_holds:
         record_numerics(args.out)
     else:
-        args.out.with_name(args.out.name + ".numerics").unlink(missing_ok=True)
+        forget_numerics(args.out)
         print("rows written elsewhere were kept: no numerics fingerprint for", args.out.name)
     print(f"wrote {args.out}")
 

@@ -71,6 +71,11 @@ def record_numerics(csv):
     _numerics_file(csv).write_text(numerics_fingerprint() + "\n")
 
 
+def forget_numerics(csv):
+    """Remove the fingerprint beside ``csv`` (if any): for a file that now holds rows from elsewhere."""
+    _numerics_file(csv).unlink(missing_ok=True)
+
+
 def written_here(csv):
     """Whether ``csv`` was written on a machine that rounds as this one does."""
     stored = _numerics_file(csv)

@@ -102,3 +102,11 @@ def test_seeds_that_agree_closely_by_chance_still_leave_a_tenth_of_the_value(tmp
     assert check(110.0) == "within the stored seeds"  # within 101 + 10.1
     with pytest.raises(RuntimeError, match="widened by 10.1 on either side"):
         check(112.0)
+
+
+def test_a_forgotten_fingerprint_no_longer_vouches_for_the_file(tmp_path):
+    csv = _stored(tmp_path, reproduce.numerics_fingerprint())
+    assert reproduce.written_here(csv)
+    reproduce.forget_numerics(csv)
+    assert not reproduce.written_here(csv) and not (tmp_path / "curves.csv.numerics").exists()
+    reproduce.forget_numerics(csv)  # nothing to remove: no error
