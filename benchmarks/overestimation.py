@@ -18,7 +18,8 @@ and records
   takes a first, then follows mu_theta).
 
 The gap at the stored action is the critic's error where the current critic was not maximised
-(how far its fit lags behind the returns); the gap at mu_theta(s) minus that one is what the actor's choice adds.
+(how far its fit lags behind the returns); the gap at mu_theta(s) minus that one is what the
+actor's choice adds.
 
 Every run is deterministic given its seed, and a run with a smaller step budget is a prefix of
 the full run, so a reader of the cache can re-run the first rows of one seed of every method and

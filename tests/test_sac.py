@@ -96,7 +96,6 @@ def test_temperature_rises_when_the_entropy_is_below_target_and_falls_above():
     assert log_temperature.grad > 0
 
 
-
 def test_sac_reaches_minus_200_on_pendulum_with_its_defaults():
     """With its defaults, SAC reaches a mean evaluation return of -200 on Pendulum-v1 (20 fresh
     episodes of the deterministic policy c tanh(m_theta(s)), evaluated every 1,000 steps) within

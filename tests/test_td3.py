@@ -83,7 +83,6 @@ def test_actor_and_targets_move_once_every_policy_delay_steps_and_the_probe_adds
     assert len(polyaks) == 2 * len(calls)  # the actor's target and the critics' target
 
 
-
 def test_td3_reaches_minus_200_on_pendulum_with_its_defaults():
     """With its defaults, TD3 reaches a mean evaluation return of -200 on Pendulum-v1 (20 fresh
     episodes of the deterministic policy, evaluated every 1,000 steps) within 15,000 environment
