@@ -411,10 +411,12 @@ CARTPOLE_DIM = 5  # 4 weights (cart position, cart velocity, pole angle, pole an
 
 
 def linear_policy(theta, obs):
-    """Deterministic linear policy for two actions: ``a = 1[w . s + b > 0]``, ``theta = (w, b)``.
+    """Deterministic linear policy for two actions: ``a = 1[theta[:d] . s + theta[d] > 0]``.
 
-    Works on one observation (``theta`` (d+1,), ``obs`` (d,)) or a batch (``theta`` (n, d+1),
-    ``obs`` (n, d)), returning an int or an int array (n,).
+    The first d entries of ``theta`` weight the d components of the observation, the last is the
+    bias (Chapter 1 writes a = 1[theta_{1:4}^T s + theta_5 > 0] for CartPole's d = 4).  Works on one
+    observation (``theta`` (d+1,), ``obs`` (d,)) or a batch (``theta`` (n, d+1), ``obs`` (n, d)),
+    returning an int or an int array (n,).
     """
     theta = np.asarray(theta, dtype=np.float64)
     obs = np.asarray(obs, dtype=np.float64)

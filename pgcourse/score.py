@@ -177,12 +177,12 @@ def optimal_constant_baseline(scores, f_values, per_parameter: bool = False):
     g = torch.as_tensor(scores, dtype=torch.float64)
     f = torch.as_tensor(f_values, dtype=torch.float64)
     if per_parameter:
-        w = g.pow(2)  # (n, *P)
+        squares = g.pow(2)  # (n, *P): g_ik^2
         f = f.reshape((-1,) + (1,) * (g.dim() - 1))
-        b = (w * f).sum(dim=0) / w.sum(dim=0)
+        b = (squares * f).sum(dim=0) / squares.sum(dim=0)
     else:
-        w = _squared_norms(g)  # (n,)
-        b = (w * f).sum() / w.sum()
+        squared_norms = _squared_norms(g)  # (n,): ||g_i||^2
+        b = (squared_norms * f).sum() / squared_norms.sum()
     if is_numpy:
         return b.numpy() if per_parameter else float(b)
     return b.to(scores.dtype)
@@ -192,7 +192,7 @@ def leave_one_out_baseline(scores: torch.Tensor, f_values: torch.Tensor, kind: s
     r"""Per-sample baselines b_i computed from the *other* n-1 samples (unbiased), shape ``(n,)``.
 
     ``kind="mean"``:    b_i = (sum_j f_j - f_i) / (n - 1)
-    ``kind="optimal"``: b_i = (sum_j w_j f_j - w_i f_i) / (sum_j w_j - w_i),  w_j = ||g_j||^2
+    ``kind="optimal"``: b_i = (sum_j ||g_j||^2 f_j - ||g_i||^2 f_i) / (sum_j ||g_j||^2 - ||g_i||^2)
 
     Since b_i does not depend on x_i, E[(f_i - b_i) g_i] = E[f_i g_i] - E[b_i] E[g_i] and
     E[g_i] = 0, so no bias is introduced. (For the mean, (f_i - b_i) = n/(n-1) (f_i - f_bar):
@@ -205,9 +205,9 @@ def leave_one_out_baseline(scores: torch.Tensor, f_values: torch.Tensor, kind: s
     if kind == "mean":
         return (f_values.sum() - f_values) / (n - 1)
     if kind == "optimal":
-        w = _squared_norms(scores)
-        num = (w * f_values).sum() - w * f_values
-        den = w.sum() - w
+        squared_norms = _squared_norms(scores)
+        num = (squared_norms * f_values).sum() - squared_norms * f_values
+        den = squared_norms.sum() - squared_norms
         # den = 0 only if every other sample has a zero score: no information on b*, so fall
         # back to the leave-one-out mean (still independent of x_i, hence still unbiased)
         fallback = (f_values.sum() - f_values) / (n - 1)
