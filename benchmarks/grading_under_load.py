@@ -3,7 +3,7 @@ do their cells come to their time limits?
 
     python benchmarks/grading_under_load.py [--hogs 2] [--jobs 2] [NAME ...]
 
-For each assignment (default: those with a training test, 01 02 03 05 06) the instructor
+For each assignment (default: those with a training test, 01-06, 08, 09) the instructor
 notebook is handed in by two students and graded with ``pgcourse grade --jobs 2`` while
 ``--hogs`` busy processes (``python -c 'while True: pass'``) run beside it (``--hogs 0``: no
 hog). It prints, per test cell, the instructor's time in the reference run, the limit that came
@@ -25,7 +25,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTIONS = ROOT / "solutions"
-TRAINING = ["01-dps", "02-score-function", "03-reinforce", "05-actor-critic", "06-gae"]
+TRAINING = ["01-dps", "02-score-function", "03-reinforce", "04-baselines", "05-actor-critic", "06-gae",
+            "08-trust-regions", "09-pathwise"]
 
 
 def grade_instructor(name: str, jobs: int) -> tuple[list[dict], dict, dict, float]:

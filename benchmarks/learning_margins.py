@@ -18,6 +18,7 @@ the result of every seed, the worst one and its distance to the threshold, and t
 
 import argparse
 import multiprocessing
+import os
 import sys
 import time
 from pathlib import Path
@@ -25,13 +26,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mutation  # noqa: E402 - a sibling script: the notebooks' cells and the mutants
 
-# The training run of each learning test, as the test cell calls it but with any seed, the score
-# it is judged by, and the threshold (higher is better).
+# The training run of each learning test, as the test cell calls it but with any seed: the figure
+# it is judged by, the threshold, and whether a higher figure is better.
 RUNS = {
-    "08-trust-regions": ("train_ppo(ppo_update, seed=SEED, total_steps=20_000)[0]", 350.0,
-                         "best evaluation return within 20,000 steps (the run stops at 350)"),
+    # the run stops at the first evaluation of 350 or more; a run that never gets there counts as inf
+    "08-trust-regions": ("(lambda best, steps: steps if best >= 350 else float('inf'))"
+                         "(*train_ppo(ppo_update, seed=SEED, total_steps=20_000))", 20_000,
+                         "environment steps to an evaluation return of 350 (budget 20,000)", False),
     "09-pathwise": ("train_ddpg(critic_targets, actor_update, polyak_update, seed=SEED)", -1100.0,
-                    "best evaluation return within 3,000 steps"),
+                    "best evaluation return within 3,000 steps", True),
 }
 
 
@@ -62,19 +65,19 @@ def main(argv=None):
     variants = {"correct": cells}
     for description in filter(None, args.mistakes.split(",")):
         variants[description] = mutation.mutate(cells, by_description[description])
-    expression, threshold, what = RUNS[args.name]
+    expression, threshold, what, higher_is_better = RUNS[args.name]
+    sign = 1 if higher_is_better else -1
     print(f"{args.name}: {what}; threshold {threshold:g}; seeds 0-{args.seeds - 1}")
-    import os
-
     os.chdir(path.parent)
     with multiprocessing.get_context("fork").Pool(args.processes) as pool:
         for variant, variant_cells in variants.items():
             results = sorted(pool.map(_score, [(args.name, variant_cells, s) for s in range(args.seeds)]))
             values = [v for _, v, _ in results]
-            passing = sum(v >= threshold for v in values)
+            worst, best = (min(values), max(values)) if higher_is_better else (max(values), min(values))
+            passing = sum(sign * (v - threshold) >= 0 for v in values)
             print(f"  {variant}: " + " ".join(f"{v:.0f}" for v in values))
-            print(f"    worst {min(values):.1f} (threshold {threshold:g}, margin {min(values) - threshold:+.1f}), "
-                  f"best {max(values):.1f}; {passing} of {len(values)} seeds pass; "
+            print(f"    worst {worst:.1f} (threshold {threshold:g}, margin {sign * (worst - threshold):+.1f}), "
+                  f"best {best:.1f}; {passing} of {len(values)} seeds pass; "
                   f"CPU {sum(c for _, _, c in results) / len(results):.1f} s per run (max {max(c for *_, c in results):.1f})",
                   flush=True)
 
