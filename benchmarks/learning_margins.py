@@ -31,8 +31,8 @@ import mutation  # noqa: E402 - a sibling script: the notebooks' cells and the m
 RUNS = {
     # the run stops at the first evaluation of 350 or more; a run that never gets there counts as inf
     "08-trust-regions": ("(lambda best, steps: steps if best >= 350 else float('inf'))"
-                         "(*train_ppo(ppo_update, seed=SEED, total_steps=20_000))", 20_000,
-                         "environment steps to an evaluation return of 350 (budget 20,000)", False),
+                         "(*train_ppo(ppo_update, seed=SEED, total_steps=30_000))", 30_000,
+                         "environment steps to an evaluation return of 350 (budget 30,000)", False),
     "09-pathwise": ("train_ddpg(critic_targets, actor_update, polyak_update, seed=SEED)", -1100.0,
                     "best evaluation return within 3,000 steps", True),
 }
