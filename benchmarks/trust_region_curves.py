@@ -6,7 +6,10 @@ the full run, so the chapter checks the file by re-running the first iterations 
 every method (``check``) and fails if they differ (on a machine that rounds differently, if seed
 0 leaves the stored seeds' spread: see ``pgcourse.reproduce``).
 
-    python benchmarks/trust_region_curves.py [--seeds 5]
+    python benchmarks/trust_region_curves.py [--seeds 5] [--methods "PPO clip" "PPO KL penalty" ...]
+
+With ``--methods`` only those methods are run, and their rows replace theirs in the file (in the
+same place); every other line of the file is kept as it was, byte for byte.
 """
 
 import argparse
@@ -16,7 +19,7 @@ import pathlib
 import pandas as pd
 
 from pgcourse.algos import ppo, trpo, vpg
-from pgcourse.reproduce import check_prefix, record_numerics
+from pgcourse.reproduce import check_prefix, forget_numerics, record_numerics, written_here
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "trust_regions.csv"
 LEARNING_RATES = (0.003, 0.01, 0.03, 0.1)
@@ -55,18 +58,52 @@ def check(cached, method, seed=0, total_steps=5_000, csv=OUT):
                         cached[cached.method == method], seed, columns, rerun="python benchmarks/trust_region_curves.py", rtol=1e-3, atol=1e-6)
 
 
+def merged(text, new_rows, methods):
+    """The CSV ``text`` with the rows of ``methods`` replaced by the CSV lines ``new_rows`` (a
+    method -> lines dict), at the place of the first replaced row; the other lines as they were."""
+    header, *lines = text.splitlines(keepends=True)
+    kept, placed = [header], False
+    for line in lines:
+        if line.split(",", 1)[0] in methods:  # the method column comes first; no name has a comma
+            if not placed:
+                kept += [row for method in methods for row in new_rows[method]]
+                placed = True
+        else:
+            kept.append(line)
+    if not placed:
+        kept += [row for method in methods for row in new_rows[method]]
+    return "".join(kept)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--methods", nargs="+", choices=list(METHODS), metavar="METHOD",
+                        help=f"run only these (of {list(METHODS)}) and replace their rows, keeping the others")
     args = parser.parse_args()
-    frames = []
-    for method in METHODS:
+    methods = [m for m in METHODS if not args.methods or m in args.methods]  # the file's order
+    frames = {}
+    for method in methods:
+        frames[method] = []
         for seed in range(args.seeds):
-            frames.append(run(method, seed))
-            print(f"{method} seed {seed}: {len(frames[-1])} iterations", flush=True)
+            frames[method].append(run(method, seed))
+            print(f"{method} seed {seed}: {len(frames[method][-1])} iterations", flush=True)
     OUT.parent.mkdir(exist_ok=True)
-    pd.concat(frames).to_csv(OUT, index=False, float_format="%.6g")
-    record_numerics(OUT)
+    if args.methods and OUT.exists():
+        # the fingerprint vouches for every row: kept rows must come from a machine like this one
+        stored = {line.split(",", 1)[0] for line in OUT.read_text().splitlines()[1:]}
+        fingerprint_holds = written_here(OUT) or stored <= set(methods)
+        new_rows = {m: pd.concat(f).to_csv(index=False, float_format="%.6g").splitlines(keepends=True)[1:]
+                    for m, f in frames.items()}
+        OUT.write_text(merged(OUT.read_text(), new_rows, methods))
+    else:
+        fingerprint_holds = True
+        pd.concat([f for m in methods for f in frames[m]]).to_csv(OUT, index=False, float_format="%.6g")
+    if fingerprint_holds:
+        record_numerics(OUT)
+    else:
+        forget_numerics(OUT)
+        print("rows written elsewhere were kept: no numerics fingerprint for", OUT.name)
     print(f"wrote {OUT}")
 
 

@@ -290,17 +290,24 @@ def gae(rewards, values, next_values, gamma, lam, episode_ends=None):
     return _like(A, rewards)
 
 
-def normalize(x, eps=1e-8):
+def normalize(x, eps=1e-8, ddof=0):
     r"""Standardise over all elements: $(x - \bar x) / (\operatorname{std}(x) + \epsilon)$.
 
     Book: Chapter 4, Algorithm 4 (returns standardised over the batch); the algorithms also use it
     to standardise advantages.
 
-    Uses the population standard deviation (``ddof=0``). Any shape is accepted.
+    ``std`` is ``sqrt(sum_i (x_i - x_bar)^2 / (n - ddof))`` over the n elements: by default the
+    population standard deviation (``ddof=0``, numpy's default); ``ddof=1`` gives the sample
+    standard deviation (torch's ``Tensor.std()``), with which PPO standardises a minibatch's
+    advantages as SB3 and CleanRL do.  ``ddof`` is an integer with ``0 <= ddof < n``.  Any shape
+    is accepted.
     """
     arr = _as_float_array(x, "x")
     if arr.size == 0:
         raise ValueError("x must have at least one element")
     if not eps >= 0:
         raise ValueError(f"eps must be >= 0, got {eps!r}")
-    return _like((arr - arr.mean()) / (arr.std() + eps), x)
+    if isinstance(ddof, bool) or not isinstance(ddof, (int, np.integer)) or not 0 <= ddof < arr.size:
+        raise ValueError(f"ddof must be an integer with 0 <= ddof < {arr.size} (the number of elements), "
+                         f"got {ddof!r}")
+    return _like((arr - arr.mean()) / (arr.std(ddof=ddof) + eps), x)

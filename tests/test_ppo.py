@@ -124,7 +124,7 @@ def first_eval_above(module, config, seed, target):
 
 
 # Learning checks.  The thresholds hold on seeds 0-19 (checked with these settings, evaluations
-# every 1,024 steps on fresh episodes: PPO needed at most 14,378 steps, TRPO at most 29,787); the
+# every 1,024 steps on fresh episodes: PPO needed at most 16,420 steps, TRPO at most 29,787); the
 # tests run two seeds and stop at the threshold.
 @pytest.mark.parametrize("seed", [0, 1])
 def test_ppo_learns_cartpole(seed):
@@ -157,6 +157,25 @@ def test_chapter_8_cache_is_what_its_script_gives(method, tmp_path):
     with pytest.raises(RuntimeError, match="out of date"):
         trust_region_curves.check(cached.assign(kl=cached.kl * 1.01), method, seed=1, total_steps=3_000,
                                   csv=tampered)
+
+
+def test_chapter_8_cache_merge_replaces_only_the_methods_rerun():
+    """``trust_region_curves.py --methods``: the rows of the re-run methods are replaced in place,
+    every other line is kept byte for byte."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import trust_region_curves
+
+    text = ("method,seed,step\nVPG lr=0.1,0,7.50001\nPPO clip,0,1\nPPO clip,1,2\nPPO Pendulum,0,3\n"
+            "TRPO,0,0.1\n")
+    new = {"PPO clip": ["PPO clip,0,10\n"], "PPO Pendulum": ["PPO Pendulum,0,30\n", "PPO Pendulum,1,31\n"]}
+    assert trust_region_curves.merged(text, new, ["PPO clip", "PPO Pendulum"]) == (
+        "method,seed,step\nVPG lr=0.1,0,7.50001\nPPO clip,0,10\nPPO Pendulum,0,30\nPPO Pendulum,1,31\n"
+        "TRPO,0,0.1\n")
+    assert trust_region_curves.merged(text, {"PPO KL penalty": ["PPO KL penalty,0,5\n"]}, ["PPO KL penalty"]) == (
+        text + "PPO KL penalty,0,5\n")  # a method the file lacks goes at the end
 
 
 def test_clip_active_fraction_counts_the_samples_whose_gradient_is_zero():

@@ -323,6 +323,25 @@ def test_normalize_constant_input_is_zero_not_nan():
     np.testing.assert_array_equal(z, np.zeros(5))
 
 
+def test_normalize_ddof_picks_the_population_or_the_sample_standard_deviation():
+    # x = (1, 2, 3, 6): mean 3, squared deviations sum to 14, so std = sqrt(14/4) with ddof=0 and
+    # sqrt(14/3) with ddof=1
+    x = np.array([1.0, 2.0, 3.0, 6.0])
+    xt = torch.tensor(x)
+    population, sample = normalize(x), normalize(xt, ddof=1)
+    np.testing.assert_allclose(population, (x - 3.0) / (np.sqrt(14 / 4) + 1e-8), rtol=1e-12)
+    np.testing.assert_allclose(population, (x - x.mean()) / (x.std() + 1e-8), rtol=1e-12)  # numpy's default
+    torch.testing.assert_close(sample, (xt - xt.mean()) / (xt.std() + 1e-8), rtol=1e-12, atol=0)  # torch's
+    torch.testing.assert_close(sample, (xt - 3.0) / (np.sqrt(14 / 3) + 1e-8), rtol=1e-12, atol=0)
+    assert not np.allclose(population, sample.numpy())
+    np.testing.assert_array_equal(normalize(x, ddof=0), population)  # the default is ddof=0
+    # float32, as PPO's advantages: the result keeps the dtype, and matches torch's float32 standardisation
+    x32 = torch.tensor(np.random.default_rng(3).normal(size=64), dtype=torch.float32)
+    z32 = normalize(x32, ddof=1)
+    assert z32.dtype == torch.float32
+    torch.testing.assert_close(z32, (x32 - x32.mean()) / (x32.std() + 1e-8), rtol=1e-5, atol=1e-6)
+
+
 # --------------------------------------------------------------------------- types
 
 
@@ -405,6 +424,11 @@ BAD_CALLS = {
     "gae ends": (lambda: gae(R, R, R, 0.9, 0.9, np.zeros(3, bool)), "episode_ends"),
     "gae 3-D": (lambda: gae(*[np.zeros((6, 2, 2))] * 3, 0.9, 0.9), "rewards"),
     "normalize empty": (lambda: normalize(np.zeros(0)), "x"),
+    "normalize ddof negative": (lambda: normalize(R, ddof=-1), "ddof"),
+    "normalize ddof float": (lambda: normalize(R, ddof=1.0), "ddof"),
+    "normalize ddof bool": (lambda: normalize(R, ddof=True), "ddof"),
+    "normalize ddof = n": (lambda: normalize(np.ones(3), ddof=3), "ddof"),
+    "normalize ddof one element": (lambda: normalize(np.ones(1), ddof=1), "ddof"),
 }
 
 

@@ -35,7 +35,7 @@ What this PPO chooses, where the paper, Stable-Baselines3 (SB3, 2.x) and CleanRL
 ``ppo_continuous_action.py``) differ or say nothing:
 
 * Advantages are standardised per minibatch, with the sample standard deviation, as SB3 and
-  CleanRL do (the paper does not say).
+  CleanRL do (the paper does not say): ``returns.normalize(adv, ddof=1)``.
 * Gradients are clipped to norm 0.5 for each network separately; SB3 and CleanRL clip one norm
   over all parameters, the paper clips nothing.
 * Orthogonal initialisation only for the actor's last layer (gain 0.01, so that the policy
@@ -209,7 +209,7 @@ def minibatch_loss(policy, critic, data, idx, advantages, value_targets, old_dis
     log_probs, old_log_probs = dist.log_prob(data.actions[idx]), data.log_probs[idx]
     adv = advantages[idx]
     if config.normalize_advantages and len(idx) > 1:
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        adv = returns.normalize(adv, ddof=1)  # the sample std, as SB3 and CleanRL
     if config.objective == "clip":
         policy_loss = clipped_surrogate_loss(log_probs, old_log_probs, adv, config.clip)
     else:
