@@ -12,7 +12,6 @@ from pgcourse.algos import ddpg
 from pgcourse.policies import DeterministicMLP, QMLP, polyak_update
 from pgcourse.algos.offpolicy import GaussianBehaviour, OffPolicyConfig, OffPolicyRun
 from pgcourse.replay import ReplayBuffer, StepCollector
-from pgcourse.rollout import evaluate
 
 
 def _filled_buffer(seed=0, n=50, capacity=1000):
@@ -165,11 +164,15 @@ def test_polyak_update(xi):
     assert all(torch.allclose(t, e) for t, e in zip(target.parameters(), expected))
 
 
-def test_ddpg_learns_pendulum_a_little():
-    """5,000 steps of Pendulum-v1 with a short warm-up lift the return of 5 evaluation episodes
-    (seeded 10,000 + seed) above -1,000; the untrained policy scores about -1,200 to -1,500.
-    Checked on seeds 0-19: the worst was -922."""
-    config = ddpg.Config(total_steps=5_000, warmup_steps=500, progress=False)
-    actor, history = ddpg.train("Pendulum-v1", config, seed=0)
-    assert history["step"].iloc[-1] == 5_000
-    assert evaluate("Pendulum-v1", actor, 5, seed=10_000) > -1_000
+def test_ddpg_reaches_minus_200_on_pendulum_with_its_defaults():
+    """With its defaults, DDPG reaches a mean evaluation return of -200 on Pendulum-v1 (20 fresh
+    episodes of the deterministic policy, evaluated every 1,000 steps) within 10,000 environment
+    steps; the untrained policy scores about -1,200 to -1,600.  Checked on seeds 0-19: every seed
+    reached -200, after 4,000 to 6,000 steps; seed 12 is one of the quickest, to keep the suite
+    short."""
+    config = ddpg.Config(total_steps=10_000, eval_every_steps=1_000, eval_episodes=20, stop_return=-200.0,
+                         progress=False)
+    _, history = ddpg.train("Pendulum-v1", config, seed=12)
+    evaluations = history.dropna(subset=["eval_return"])
+    assert evaluations.eval_return.iloc[0] < -1_000  # it starts far from the goal
+    assert evaluations.eval_return.iloc[-1] >= -200, evaluations.eval_return.tolist()
