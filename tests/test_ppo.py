@@ -258,9 +258,12 @@ def test_logged_diagnostics_are_means_over_the_last_epochs_minibatches(monkeypat
     stats, _ = _update(ppo.Config(epochs=3, minibatch_size=64))
     assert len(recorded) == 12
     last_epoch = recorded[-4:]
-    for key in ("policy_loss", "value_loss", "approx_kl"):
+    for key in ("policy_loss", "value_loss", "approx_kl", "clip_fraction", "clip_active_fraction"):
         assert stats[key] == pytest.approx(np.mean([s[key] for s in last_epoch])), key
         # the last epoch, not all of them nor the last minibatch: those differ here
         assert stats[key] != pytest.approx(np.mean([s[key] for s in recorded])), key
         assert stats[key] != pytest.approx(recorded[-1][key]), key
     assert recorded[0]["approx_kl"] == pytest.approx(0.0, abs=1e-6) and stats["approx_kl"] > 0
+    # measured before each step: the first minibatch has w = 1 everywhere, nothing outside the range
+    assert recorded[0]["clip_fraction"] == 0.0 and stats["clip_fraction"] > 0
+    assert 0 < stats["clip_active_fraction"] <= stats["clip_fraction"]

@@ -51,9 +51,11 @@ What this PPO chooses, where the paper, Stable-Baselines3 (SB3, 2.x) and CleanRL
   continuous-action script normalises both).
 * The entropy term c_2 H of the paper's objective (section 5) is ``entropy_coef``, 0 by default
   (SB3's default; CleanRL's discrete script uses 0.01); a constant step size (CleanRL anneals it).
-* The logged ``policy_loss``, ``value_loss`` and ``approx_kl`` are means over the minibatches of
-  the last epoch, each measured before its step; ``clip_fraction`` and ``clip_active_fraction``
-  are measured on the whole batch after the update (:func:`ppo_update`).
+* The logged ``policy_loss``, ``value_loss``, ``approx_kl``, ``clip_fraction`` and
+  ``clip_active_fraction`` are means over the minibatches of the last epoch, each measured before
+  its step (:func:`ppo_update`).  SB3 reports approx_kl so, and averages its losses and its clip
+  fraction over the minibatches of all epochs; CleanRL averages its clip fraction over all epochs
+  too.
 """
 
 import dataclasses
@@ -177,7 +179,7 @@ def update_beta(beta, kl, kl_target):
 
 def clip_fraction(log_probs, old_log_probs, clip):
     """The fraction of steps whose ratio w_t lies outside [1 - eps, 1 + eps], whatever the sign
-    of A_hat_t: how far the update has moved the policy (the number SB3 and CleanRL report)."""
+    of A_hat_t: how far the update has moved the policy (the quantity SB3 and CleanRL report)."""
     w = torch.exp(log_probs - old_log_probs)
     return ((w - 1).abs() > clip).float().mean()
 
@@ -203,7 +205,8 @@ def minibatch_loss(policy, critic, data, idx, advantages, value_targets, old_dis
 
     loss = -L^CLIP (or -(L^IS - beta KL)) + c_v (V_phi(s_t) - R_hat_t)^2 - c_2 H[pi_theta(.|s_t)],
     means over the minibatch.  The diagnostics are measured in this forward pass, before the
-    gradient step: ``policy_loss``, ``value_loss``, ``approx_kl``.
+    gradient step: ``policy_loss``, ``value_loss``, ``approx_kl``, ``clip_fraction`` and
+    ``clip_active_fraction`` (with the advantages as the loss used them).
     """
     dist = policy(data.obs[idx])
     log_probs, old_log_probs = dist.log_prob(data.actions[idx]), data.log_probs[idx]
@@ -217,21 +220,23 @@ def minibatch_loss(policy, critic, data, idx, advantages, value_targets, old_dis
         policy_loss = kl_penalty_loss(log_probs, old_log_probs, adv, kl, beta)
     value_loss = (critic(data.obs[idx]) - value_targets[idx]).pow(2).mean()
     loss = policy_loss + config.value_coef * value_loss - config.entropy_coef * dist.entropy().mean()
-    stats = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
-             "approx_kl": approx_kl(old_log_probs, log_probs).item()}
+    with torch.no_grad():
+        stats = {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
+                 "approx_kl": approx_kl(old_log_probs, log_probs).item(),
+                 "clip_fraction": clip_fraction(log_probs, old_log_probs, config.clip).item(),
+                 "clip_active_fraction": clip_active_fraction(log_probs, old_log_probs, adv, config.clip).item()}
     return loss, stats
 
 
 def ppo_update(policy, critic, optimizer, data, advantages, value_targets, config, beta, generator):
     """The epochs of minibatch steps on one flat torch batch ``data`` (T*N rows, ``Batch.flatten``).
 
-    Returns a dict of diagnostics: ``policy_loss``, ``value_loss`` and ``approx_kl``, each the
-    mean over the minibatches of the last epoch that ran, measured before each minibatch's step
-    (SB3 reports approx_kl so; it averages its losses over all epochs); over the whole batch
-    after the update, ``kl`` (exact mean KL(pi_old || pi_theta), which drives beta),
-    ``clip_fraction``, ``clip_active_fraction`` (with A_hat standardised over the batch) and
-    ``entropy``; and ``gradient_steps``, the minibatch steps taken (fewer than epochs x
-    minibatches when ``target_kl`` stopped the update).
+    Returns a dict of diagnostics: ``policy_loss``, ``value_loss``, ``approx_kl``,
+    ``clip_fraction`` and ``clip_active_fraction``, each the mean over the minibatches of the last
+    epoch that ran, measured before each minibatch's step; over the whole batch after the update,
+    ``kl`` (exact mean KL(pi_old || pi_theta), which drives beta) and ``entropy``; and
+    ``gradient_steps``, the minibatch steps taken (fewer than epochs x minibatches when
+    ``target_kl`` stopped the update).
     """
     with torch.no_grad():
         old_dist = detached(policy(data.obs))
@@ -256,12 +261,8 @@ def ppo_update(policy, critic, optimizer, data, advantages, value_targets, confi
             break
     with torch.no_grad():
         dist = policy(data.obs)
-        log_probs = dist.log_prob(data.actions)
-        signs = returns.normalize(advantages) if config.normalize_advantages else advantages
         return {**{key: float(np.mean([s[key] for s in epoch_stats])) for key in epoch_stats[0]},
                 "kl": kl_divergence(old_dist, dist).mean().item(),
-                "clip_fraction": clip_fraction(log_probs, data.log_probs, config.clip).item(),
-                "clip_active_fraction": clip_active_fraction(log_probs, data.log_probs, signs, config.clip).item(),
                 "entropy": dist.entropy().mean().item(), "gradient_steps": steps}
 
 
