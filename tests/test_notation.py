@@ -39,6 +39,8 @@ RULES = [
     ("w", r"Q_w\b|\\nabla_w\b|\bw\^\\top", None,
      r"w is the importance ratio; the compatible critic's weights are \phi"),
     ("zeta", r"\\mathbb E_\{s_0, z, w\}|\bw_\{0:T", None, r"the dynamics noise is \zeta, not w"),
+    ("w", r"\bw_[nm]\b", None,
+     r"w is the importance ratio; the weights of the n-step estimators in GAE's average are p_n"),
     ("G_t", r"(?<![\^])\bG_t\s*=\s*\\sum[^$]*\\gamma", None, r"G_t is undiscounted; the discounted one is G^\gamma_t"),
     ("Z", r"\bZ\s*=\s*\\sum_s", None, r"Z is CEM's extra noise; a total mass is \lVert\rho_\pi\rVert_1"),
     ("eta", r"\\eta(?![_a-zA-Z])", ["08-trust-regions"],
