@@ -233,7 +233,7 @@ class ClassBook:
 
 
 def failure_page(student: str, assignment: str, reason: str) -> str:
-    return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(assignment)}: "
+    return (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><title>{html.escape(assignment)}: "
             f"{html.escape(student)}</title></head>\n<body><h1>{html.escape(assignment)}</h1>\n"
             f"<p>Your submission could not be graded automatically, so it scores 0 for now:</p>\n"
             f"<p><strong>{html.escape(reason)}</strong></p>\n"
