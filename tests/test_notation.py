@@ -47,6 +47,8 @@ RULES = [
      r"Chapter 8's return is discounted: \eta_\gamma (undiscounted \eta is Chapter 0's)"),
     ("J", r"\\nabla_\\theta J\(\\theta\) = \\nabla_\\theta\\, \\mathbb E[^$]*\\gamma\^t", None,
      r"an objective with gamma^t is J_\gamma"),
+    ("J", r"\\nabla_\\theta J(\(\\theta\))?\s*=\s*(\\sum_s|\\int)\s*\\rho", None,
+     r"a gradient that weights states by the discounted visitation rho is that of J_\gamma"),
 ]
 
 
