@@ -7,6 +7,7 @@ cell, and the reader sees what the cell does before what it prints.
 
 import inspect
 import re
+import textwrap
 
 __all__ = ["pseudocode"]
 
@@ -32,4 +33,6 @@ def pseudocode(obj):
         if line.strip() and len(line) - len(line.lstrip()) <= opening_indent:
             break
         block.append(line)
-    return inspect.cleandoc("\n".join(block))
+    # dedent, not inspect.cleandoc: cleandoc strips the first line on its own and would
+    # lift the lines nested under it when it is the least indented one
+    return textwrap.dedent("\n".join(block)).strip("\n").rstrip()

@@ -32,6 +32,23 @@ def test_is_the_block_a_chapter_used_to_cut_out_by_hand():
     assert pgcourse.pseudocode(ddpg) == textwrap.dedent(by_hand).strip()
 
 
+def _nested():
+    """Something else.
+
+    Pseudocode::
+
+        for each step:
+            act
+            if warm:
+                learn
+    """
+
+
+def test_lines_nested_under_the_first_keep_their_indentation():
+    # the first line is the least indented one: SVG(1)'s block has this shape
+    assert pgcourse.pseudocode(_nested) == "for each step:\n    act\n    if warm:\n        learn"
+
+
 def test_a_docstring_without_pseudocode_is_an_error():
     with pytest.raises(ValueError, match="no 'Pseudocode::' block"):
         pgcourse.pseudocode(test_a_docstring_without_pseudocode_is_an_error)
