@@ -26,7 +26,7 @@ import pandas as pd
 
 import pgcourse  # noqa: F401
 from pgcourse.algos import a2c, ddpg, sac, svg0, svg1, svginf, td3
-from pgcourse.reproduce import forget_numerics, record_numerics, written_here
+from pgcourse.reproduce import refresh_numerics
 
 OUT = pathlib.Path(__file__).with_name("pathwise_curves.csv")
 EVAL_EPISODES = 10
@@ -83,18 +83,14 @@ def main():
                   f"{rows.wall_time.iloc[-1]:.0f} s", flush=True)
     columns = ["env", "method", "seed", "k", "step", "eval_return", "wall_time"]
     table = pd.concat(frames)[columns]
-    # the fingerprint vouches for every row: kept rows must come from a machine like this one
-    fingerprint_holds = True
+    kept_old_rows = False
     if args.methods and args.out.exists():  # keep the rows of every other (env, method)
         old = pd.read_csv(args.out)
         replaced = pd.Series(list(zip(old.env, old.method))).isin(runs).to_numpy()
         table = pd.concat([old[~replaced], table])
-        fingerprint_holds = written_here(args.out) or replaced.all()
+        kept_old_rows = not replaced.all()
     table.to_csv(args.out, index=False, float_format="%.6g")
-    if fingerprint_holds:
-        record_numerics(args.out)
-    else:
-        forget_numerics(args.out)
+    if not refresh_numerics(args.out, kept_old_rows):
         print("rows written elsewhere were kept: no numerics fingerprint for", args.out.name)
     print(f"wrote {args.out}")
 

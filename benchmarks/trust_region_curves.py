@@ -19,7 +19,7 @@ import pathlib
 import pandas as pd
 
 from pgcourse.algos import ppo, trpo, vpg
-from pgcourse.reproduce import check_prefix, forget_numerics, record_numerics, written_here
+from pgcourse.reproduce import check_prefix, refresh_numerics
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "book" / "data" / "trust_regions.csv"
 LEARNING_RATES = (0.003, 0.01, 0.03, 0.1)
@@ -89,20 +89,16 @@ def main():
             frames[method].append(run(method, seed))
             print(f"{method} seed {seed}: {len(frames[method][-1])} iterations", flush=True)
     OUT.parent.mkdir(exist_ok=True)
+    kept_old_rows = False
     if args.methods and OUT.exists():
-        # the fingerprint vouches for every row: kept rows must come from a machine like this one
         stored = {line.split(",", 1)[0] for line in OUT.read_text().splitlines()[1:]}
-        fingerprint_holds = written_here(OUT) or stored <= set(methods)
+        kept_old_rows = not stored <= set(methods)
         new_rows = {m: pd.concat(f).to_csv(index=False, float_format="%.6g").splitlines(keepends=True)[1:]
                     for m, f in frames.items()}
         OUT.write_text(merged(OUT.read_text(), new_rows, methods))
     else:
-        fingerprint_holds = True
         pd.concat([f for m in methods for f in frames[m]]).to_csv(OUT, index=False, float_format="%.6g")
-    if fingerprint_holds:
-        record_numerics(OUT)
-    else:
-        forget_numerics(OUT)
+    if not refresh_numerics(OUT, kept_old_rows):
         print("rows written elsewhere were kept: no numerics fingerprint for", OUT.name)
     print(f"wrote {OUT}")
 

@@ -82,6 +82,17 @@ def written_here(csv):
     return stored.exists() and stored.read_text().strip() == numerics_fingerprint()
 
 
+def refresh_numerics(csv, kept_old_rows):
+    """After rewriting ``csv``: record this machine's fingerprint if it vouches for every row (no
+    row of the old file was kept, or the old file was written here too), else remove it.  Returns
+    whether the fingerprint was recorded."""
+    if not kept_old_rows or written_here(csv):
+        record_numerics(csv)
+        return True
+    forget_numerics(csv)
+    return False
+
+
 def later_half_mean(run, column):
     """The mean of ``column`` over the later half of a run's rows: how well it does, less noisy
     than its last row."""

@@ -110,3 +110,11 @@ def test_a_forgotten_fingerprint_no_longer_vouches_for_the_file(tmp_path):
     reproduce.forget_numerics(csv)
     assert not reproduce.written_here(csv) and not (tmp_path / "curves.csv.numerics").exists()
     reproduce.forget_numerics(csv)  # nothing to remove: no error
+
+
+def test_a_rewritten_file_keeps_a_fingerprint_only_if_every_row_was_written_here(tmp_path):
+    csv = _stored(tmp_path, "written elsewhere")
+    assert not reproduce.refresh_numerics(csv, kept_old_rows=True)  # old rows from elsewhere
+    assert not (tmp_path / "curves.csv.numerics").exists()
+    assert reproduce.refresh_numerics(csv, kept_old_rows=False) and reproduce.written_here(csv)  # all new
+    assert reproduce.refresh_numerics(csv, kept_old_rows=True) and reproduce.written_here(csv)  # old rows from here
